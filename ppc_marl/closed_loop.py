@@ -1,0 +1,541 @@
+"""The compiled closed loop: K fixed RK4 substeps per control period, batched over copies.
+
+Two ways to close the loop (``mode``):
+
+* ``CONTINUOUS``: the controller is evaluated inside every right-hand-side evaluation
+  (every RK4 stage), i.e. RK4 on the continuous-time closed-loop ODE;
+* ``ZOH``: the controller is evaluated at the start of each control period and its
+  output held for the K substeps (sampled-data control, what the environment does).
+
+The controller is chosen by ``ctrl``: ``PPC``, ``GRADIENT``, ``ZERO`` or ``EXTERNAL``
+(``u_ext`` given per period, e.g. an RL policy's action). Every physics step ends with
+the envelope bookkeeping: minimum normalized margins per edge and agent, violation,
+collision, connectivity and singularity counts (see ``STAT_*``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .controllers.gradient import gradient_team
+from .controllers.ppc import ppc_team, saturate, team_desired_velocity, team_errors
+from .dynamics import NX, gust_update, normalize_quaternions, rhs_team
+from .envelopes import margin_dist, margin_sym, rho_exp, rho_p_normalized
+
+CONTINUOUS, ZOH = 0, 1
+PPC, GRADIENT, ZERO, EXTERNAL = 0, 1, 2, 3
+
+# per-copy statistics columns
+STAT_HELD_P = 0  # distance errors held at their bound (controller evaluations)
+STAT_HELD_Q = 1
+STAT_HELD_V = 2
+STAT_SAT = 3  # saturated force/torque components (controller evaluations)
+STAT_VIOL_STEPS = 4  # physics steps with any distance/orientation envelope breached
+STAT_COLL_STEPS = 5  # physics steps with an edge at or below d_col
+STAT_CONN_STEPS = 6  # physics steps with an edge at or beyond d_con
+STAT_SING_STEPS = 7  # physics steps with an agent within singularity_margin of |theta| = pi/2
+STAT_DIVERGED = 8  # 1 if the state became non-finite (the run of that copy stopped)
+STAT_U2 = 9  # integral of sum_i |u_i|^2 dt
+STAT_EVALS = 10  # controller evaluations
+STAT_SAT_EVALS = 11  # controller evaluations with any component saturated
+STAT_T_VIOL = 12  # first time a distance/orientation envelope was breached (inf: never)
+STAT_STEPS = 13  # physics steps taken
+STAT_VVIOL_STEPS = 14  # physics steps with a velocity envelope breached
+STAT_T_COLL = 15  # first collision time (inf: never)
+STAT_T_CONN = 16  # first connectivity loss (inf: never)
+N_STATS = 17
+
+
+def new_stats(batch: int) -> np.ndarray:
+    s = np.zeros((batch, N_STATS))
+    s[:, STAT_T_VIOL] = np.inf
+    s[:, STAT_T_COLL] = np.inf
+    s[:, STAT_T_CONN] = np.inf
+    return s
+
+
+@njit(cache=True)
+def _control(
+    ctrl,
+    xb,
+    t,
+    edges,
+    edge_f,
+    ptr,
+    nbr,
+    edg,
+    sgn,
+    agent_f,
+    rho_v0b,
+    gains,
+    scratch,
+    vdes,
+    u,
+    counters,
+):
+    if ctrl == 0:
+        ppc_team(
+            xb, t, edges, edge_f, ptr, nbr, edg, sgn, agent_f, rho_v0b, scratch, vdes, u, counters
+        )
+    elif ctrl == 1:
+        gradient_team(xb, edges, edge_f, ptr, nbr, edg, sgn, gains, scratch, u)
+    else:
+        u[:, :] = 0.0
+
+
+@njit(cache=True)
+def _track(
+    xb,
+    t,
+    edges,
+    edge_f,
+    ptr,
+    nbr,
+    edg,
+    sgn,
+    agent_f,
+    rho_v0b,
+    scratch,
+    vdes,
+    e_p,
+    e_q,
+    euler,
+    d_col2,
+    d_con2,
+    theta_max,
+    min_mp,
+    min_mq,
+    min_mv,
+    stats_b,
+    dummy,
+):
+    """Envelope bookkeeping at the end of a physics step (or at t0)."""
+    team_errors(xb, edges, edge_f, euler, e_p, e_q)
+    viol = False
+    coll = False
+    conn = False
+    for k in range(edges.shape[0]):
+        rp = rho_p_normalized(t, edge_f[k, 3], edge_f[k, 1], edge_f[k, 2], edge_f[k, 4])
+        mp = margin_dist(e_p[k] / rp, edge_f[k, 1], edge_f[k, 2])
+        if mp < min_mp[k]:
+            min_mp[k] = mp
+        rq = rho_exp(t, edge_f[k, 5], edge_f[k, 6], edge_f[k, 7])
+        mq = 1.0
+        for c in range(3):
+            mq = min(mq, margin_sym(e_q[k, c] / rq))
+        if mq < min_mq[k]:
+            min_mq[k] = mq
+        if mp <= 0.0 or mq <= 0.0:
+            viol = True
+        d2 = e_p[k] + edge_f[k, 0]
+        if d2 <= d_col2[k]:
+            coll = True
+        if d2 >= d_con2[k]:
+            conn = True
+    team_desired_velocity(xb, t, edges, edge_f, ptr, nbr, edg, sgn, scratch, vdes, dummy)
+    vviol = False
+    sing = False
+    for i in range(xb.shape[0]):
+        for c in range(6):
+            vc = xb[i, 7 + c] if c < 3 else xb[i, 10 + c - 3]
+            rv = rho_exp(t, rho_v0b[i, c], agent_f[i, 1], agent_f[i, 2])
+            mv = margin_sym((vc - vdes[i, c]) / rv)
+            if mv < min_mv[i]:
+                min_mv[i] = mv
+            if mv <= 0.0:
+                vviol = True
+        if abs(euler[i, 1]) >= theta_max:
+            sing = True
+    if viol:
+        stats_b[STAT_VIOL_STEPS] += 1
+        if t < stats_b[STAT_T_VIOL]:
+            stats_b[STAT_T_VIOL] = t
+    if vviol:
+        stats_b[STAT_VVIOL_STEPS] += 1
+    if coll:
+        stats_b[STAT_COLL_STEPS] += 1
+        if t < stats_b[STAT_T_COLL]:
+            stats_b[STAT_T_COLL] = t
+    if conn:
+        stats_b[STAT_CONN_STEPS] += 1
+        if t < stats_b[STAT_T_CONN]:
+            stats_b[STAT_T_CONN] = t
+    if sing:
+        stats_b[STAT_SING_STEPS] += 1
+
+
+@njit(cache=True)
+def _finite(xb):
+    for i in range(xb.shape[0]):
+        for c in range(xb.shape[1]):
+            if not math.isfinite(xb[i, c]):
+                return False
+    return True
+
+
+@njit(cache=True)
+def run_closed_loop(
+    x,
+    t0,
+    n_periods,
+    substeps,
+    dt,
+    mode,
+    ctrl,
+    edges,
+    edge_f,
+    ptr,
+    nbr,
+    edg,
+    sgn,
+    agent_f,
+    rho_v0,
+    gains,
+    u_max,
+    u_ext,
+    par,
+    gust,
+    gust_sigma,
+    gust_decay,
+    gust_clip,
+    noise,
+    gravity,
+    d_col2,
+    d_con2,
+    theta_max,
+    rec_every,
+    rec_x,
+    rec_u,
+    stats,
+    min_mp,
+    min_mq,
+    min_mv,
+    track_initial,
+):
+    """Advance B copies by ``n_periods`` control periods (in place).
+
+    Parameters
+    ----------
+    x : (B, N, NX) state, advanced in place. t0 : start time [s].
+    n_periods, substeps : control periods to run, physics steps per period (K).
+    dt : physics step [s]. mode : CONTINUOUS or ZOH. ctrl : PPC, GRADIENT, ZERO or EXTERNAL.
+    edges ... sgn : graph arrays (see ``Graph.csr``); agent_f, rho_v0 (B, N, 6): PPC
+    velocity level; gains : gradient gains; u_max : (6,) actuator limits; u_ext :
+    (n_periods, B, N, 6) actions for EXTERNAL (else any array).
+    par : (B, N, NP); gust : (B, N, 6) held gust, advanced at the end of every period with
+    ``noise[n]`` (n_periods, B, N, 6) when ``gust_decay >= 0`` (negative: gust off).
+    d_col2, d_con2 : (M,) squared collision/connectivity distances; theta_max : [rad].
+    rec_every : record the state and action every this many periods (0: never) into
+    rec_x (R, B, N, NX) and rec_u (R, B, N, 6), R = n_periods // rec_every + 1 (last row:
+    the final state). stats (B, N_STATS), min_mp/min_mq (B, M), min_mv (B, N): updated.
+    """
+    nb, n = x.shape[0], x.shape[1]
+    m = edges.shape[0]
+    kmax = 1
+    for i in range(n):
+        kmax = max(kmax, ptr[i + 1] - ptr[i])
+    scratch = np.zeros((n + m + 3 * kmax, 6))
+    vdes = np.zeros((n, 6))
+    u = np.zeros((n, 6))
+    e_p = np.zeros(m)
+    e_q = np.zeros((m, 3))
+    euler = np.zeros((n, 3))
+    k1 = np.zeros((n, NX))
+    k2 = np.zeros((n, NX))
+    k3 = np.zeros((n, NX))
+    k4 = np.zeros((n, NX))
+    xs = np.zeros((n, NX))
+    dummy = np.zeros(3)
+    counters = np.zeros(3)
+    n_rec = rec_x.shape[0]
+    for b in range(nb):
+        xb = x[b]
+        sb = stats[b]
+        if track_initial:
+            _track(
+                xb,
+                t0,
+                edges,
+                edge_f,
+                ptr,
+                nbr,
+                edg,
+                sgn,
+                agent_f,
+                rho_v0[b],
+                scratch,
+                vdes,
+                e_p,
+                e_q,
+                euler,
+                d_col2,
+                d_con2,
+                theta_max,
+                min_mp[b],
+                min_mq[b],
+                min_mv[b],
+                sb,
+                dummy,
+            )
+        alive = True
+        for p in range(n_periods):
+            tp = t0 + p * substeps * dt
+            if alive:
+                counters[:] = 0.0
+                if ctrl == 3:
+                    u[:, :] = u_ext[p, b]
+                else:
+                    _control(
+                        ctrl,
+                        xb,
+                        tp,
+                        edges,
+                        edge_f,
+                        ptr,
+                        nbr,
+                        edg,
+                        sgn,
+                        agent_f,
+                        rho_v0[b],
+                        gains,
+                        scratch,
+                        vdes,
+                        u,
+                        counters,
+                    )
+                nsat = saturate(u, u_max)
+                sb[STAT_HELD_P] += counters[0]
+                sb[STAT_HELD_Q] += counters[1]
+                sb[STAT_HELD_V] += counters[2]
+                sb[STAT_SAT] += nsat
+                sb[STAT_EVALS] += 1
+                if nsat > 0:
+                    sb[STAT_SAT_EVALS] += 1
+            if rec_every > 0 and p % rec_every == 0:
+                r = p // rec_every
+                if r < n_rec:
+                    if alive:
+                        rec_x[r, b] = xb
+                        rec_u[r, b] = u
+                    else:
+                        rec_x[r, b] = np.nan
+                        rec_u[r, b] = np.nan
+            if not alive:
+                continue
+            for s in range(substeps):
+                t = tp + s * dt
+                if mode == 1:
+                    u2 = 0.0
+                    for i in range(n):
+                        for c in range(6):
+                            u2 += u[i, c] * u[i, c]
+                    sb[STAT_U2] += u2 * dt
+                    rhs_team(xb, u, t, par[b], gust[b], gravity, k1)
+                    for i in range(n):
+                        for c in range(NX):
+                            xs[i, c] = xb[i, c] + 0.5 * dt * k1[i, c]
+                    rhs_team(xs, u, t + 0.5 * dt, par[b], gust[b], gravity, k2)
+                    for i in range(n):
+                        for c in range(NX):
+                            xs[i, c] = xb[i, c] + 0.5 * dt * k2[i, c]
+                    rhs_team(xs, u, t + 0.5 * dt, par[b], gust[b], gravity, k3)
+                    for i in range(n):
+                        for c in range(NX):
+                            xs[i, c] = xb[i, c] + dt * k3[i, c]
+                    rhs_team(xs, u, t + dt, par[b], gust[b], gravity, k4)
+                else:
+                    # RK4 on the closed-loop ODE: the controller at every stage
+                    if s > 0:
+                        counters[:] = 0.0
+                        _control(
+                            ctrl,
+                            xb,
+                            t,
+                            edges,
+                            edge_f,
+                            ptr,
+                            nbr,
+                            edg,
+                            sgn,
+                            agent_f,
+                            rho_v0[b],
+                            gains,
+                            scratch,
+                            vdes,
+                            u,
+                            counters,
+                        )
+                        nsat = saturate(u, u_max)
+                        sb[STAT_HELD_P] += counters[0]
+                        sb[STAT_HELD_Q] += counters[1]
+                        sb[STAT_HELD_V] += counters[2]
+                        sb[STAT_SAT] += nsat
+                        sb[STAT_EVALS] += 1
+                        if nsat > 0:
+                            sb[STAT_SAT_EVALS] += 1
+                    u2 = 0.0
+                    for i in range(n):
+                        for c in range(6):
+                            u2 += u[i, c] * u[i, c]
+                    sb[STAT_U2] += u2 * dt
+                    rhs_team(xb, u, t, par[b], gust[b], gravity, k1)
+                    for i in range(n):
+                        for c in range(NX):
+                            xs[i, c] = xb[i, c] + 0.5 * dt * k1[i, c]
+                    _control(
+                        ctrl,
+                        xs,
+                        t + 0.5 * dt,
+                        edges,
+                        edge_f,
+                        ptr,
+                        nbr,
+                        edg,
+                        sgn,
+                        agent_f,
+                        rho_v0[b],
+                        gains,
+                        scratch,
+                        vdes,
+                        u,
+                        counters,
+                    )
+                    saturate(u, u_max)
+                    rhs_team(xs, u, t + 0.5 * dt, par[b], gust[b], gravity, k2)
+                    for i in range(n):
+                        for c in range(NX):
+                            xs[i, c] = xb[i, c] + 0.5 * dt * k2[i, c]
+                    _control(
+                        ctrl,
+                        xs,
+                        t + 0.5 * dt,
+                        edges,
+                        edge_f,
+                        ptr,
+                        nbr,
+                        edg,
+                        sgn,
+                        agent_f,
+                        rho_v0[b],
+                        gains,
+                        scratch,
+                        vdes,
+                        u,
+                        counters,
+                    )
+                    saturate(u, u_max)
+                    rhs_team(xs, u, t + 0.5 * dt, par[b], gust[b], gravity, k3)
+                    for i in range(n):
+                        for c in range(NX):
+                            xs[i, c] = xb[i, c] + dt * k3[i, c]
+                    _control(
+                        ctrl,
+                        xs,
+                        t + dt,
+                        edges,
+                        edge_f,
+                        ptr,
+                        nbr,
+                        edg,
+                        sgn,
+                        agent_f,
+                        rho_v0[b],
+                        gains,
+                        scratch,
+                        vdes,
+                        u,
+                        counters,
+                    )
+                    saturate(u, u_max)
+                    rhs_team(xs, u, t + dt, par[b], gust[b], gravity, k4)
+                for i in range(n):
+                    for c in range(NX):
+                        xb[i, c] += (
+                            dt / 6.0 * (k1[i, c] + 2.0 * k2[i, c] + 2.0 * k3[i, c] + k4[i, c])
+                        )
+                normalize_quaternions(xb)
+                sb[STAT_STEPS] += 1
+                if not _finite(xb):
+                    sb[STAT_DIVERGED] = 1.0
+                    alive = False
+                    break
+                _track(
+                    xb,
+                    t0 + (p * substeps + s + 1) * dt,
+                    edges,
+                    edge_f,
+                    ptr,
+                    nbr,
+                    edg,
+                    sgn,
+                    agent_f,
+                    rho_v0[b],
+                    scratch,
+                    vdes,
+                    e_p,
+                    e_q,
+                    euler,
+                    d_col2,
+                    d_con2,
+                    theta_max,
+                    min_mp[b],
+                    min_mq[b],
+                    min_mv[b],
+                    sb,
+                    dummy,
+                )
+            if alive and gust_decay >= 0.0:
+                gust_update(gust[b], gust_sigma[b], gust_decay, noise[p, b], gust_clip)
+        if rec_every > 0:
+            r = (n_periods + rec_every - 1) // rec_every
+            if r < n_rec:
+                if alive:
+                    t_end = t0 + n_periods * substeps * dt
+                    rec_x[r, b] = xb
+                    if ctrl == 3:
+                        rec_u[r, b] = np.nan
+                    else:
+                        _control(
+                            ctrl,
+                            xb,
+                            t_end,
+                            edges,
+                            edge_f,
+                            ptr,
+                            nbr,
+                            edg,
+                            sgn,
+                            agent_f,
+                            rho_v0[b],
+                            gains,
+                            scratch,
+                            vdes,
+                            u,
+                            counters,
+                        )
+                        saturate(u, u_max)
+                        rec_u[r, b] = u
+                else:
+                    rec_x[r, b] = np.nan
+                    rec_u[r, b] = np.nan
+
+
+@njit(cache=True)
+def desired_velocity_batch(x, t, edges, edge_f, ptr, nbr, edg, sgn):
+    """PPC's ``v_des`` for a (R, N, NX) stack of states at times t (R,): (R, N, 6)."""
+    r_count, n = x.shape[0], x.shape[1]
+    m = edges.shape[0]
+    kmax = 1
+    for i in range(n):
+        kmax = max(kmax, ptr[i + 1] - ptr[i])
+    scratch = np.zeros((n + m + 3 * kmax, 6))
+    out = np.zeros((r_count, n, 6))
+    counters = np.zeros(3)
+    for r in range(r_count):
+        team_desired_velocity(
+            x[r], t[r], edges, edge_f, ptr, nbr, edg, sgn, scratch, out[r], counters
+        )
+    return out

@@ -1,0 +1,82 @@
+"""Summary metrics of a rollout, in the safe-control community's terms.
+
+All envelope figures use the normalized margins tracked at **every physics step** by the
+compiled loop (``min_margin_*``: 1 at zero error, 0 on the bound, negative outside).
+Settling and final errors use the recorded samples (one per control period).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+__all__ = ["rollout_metrics", "settling_time", "pairwise_collisions"]
+
+
+def settling_time(t: np.ndarray, inside: np.ndarray) -> float:
+    """First time after which ``inside`` (R,) stays True to the end; ``inf`` if never."""
+    inside = np.asarray(inside, dtype=bool)
+    if not inside[-1]:
+        return float("inf")
+    bad = np.flatnonzero(~inside)
+    return float(t[0] if len(bad) == 0 else t[min(bad[-1] + 1, len(t) - 1)])
+
+
+def pairwise_collisions(p: np.ndarray, radius: np.ndarray) -> int:
+    """Number of recorded samples in which any two bodies overlap (any pair, not only edges).
+
+    p : (R, N, 3); radius : (N,). Uses a k-d tree per sample, O(N log N).
+    """
+    rmax = float(radius.max())
+    count = 0
+    for frame in p:
+        if not np.all(np.isfinite(frame)):
+            continue
+        pairs = cKDTree(frame).query_pairs(2 * rmax, output_type="ndarray")
+        if len(pairs):
+            d = np.linalg.norm(frame[pairs[:, 0]] - frame[pairs[:, 1]], axis=1)
+            if np.any(d <= radius[pairs[:, 0]] + radius[pairs[:, 1]]):
+                count += 1
+    return count
+
+
+def rollout_metrics(roll) -> dict:
+    """Envelope, safety, accuracy and effort figures of one rollout (a plain dict)."""
+    scn = roll.scenario
+    st = roll.stats
+    mp, mq, mv = roll.min_margin_p, roll.min_margin_q, roll.min_margin_v
+    in_band_p = np.abs(roll.e_p) <= scn.rho_p_inf  # (R, M) squared-distance band [m^2]
+    in_band_q = np.all(np.abs(roll.e_q) <= scn.rho_q_inf[:, None], axis=-1)
+    finite = np.all(np.isfinite(roll.e_p), axis=1)
+    band = np.all(in_band_p & in_band_q, axis=1) & finite
+    final = -1
+    u_abs = np.abs(roll.u[np.all(np.isfinite(roll.u), axis=(1, 2))])
+    evals = max(st["controller_evaluations"], 1)
+    out = {
+        "envelopes_held": bool(st["violation_steps"] == 0 and not st["diverged"]),
+        "velocity_envelopes_held": bool(st["velocity_violation_steps"] == 0),
+        "min_margin_p": float(mp.min()),
+        "min_margin_q": float(mq.min()),
+        "min_margin_v": float(mv.min()),
+        "min_margin_p_per_edge": mp.tolist(),
+        "min_margin_q_per_edge": mq.tolist(),
+        "min_margin_v_per_agent": mv.tolist(),
+        "violation_steps": st["violation_steps"],
+        "velocity_violation_steps": st["velocity_violation_steps"],
+        "collision_steps": st["collision_steps"],
+        "connectivity_loss_steps": st["connectivity_loss_steps"],
+        "any_pair_collision_samples": pairwise_collisions(roll.p, scn.radius),
+        "singular_steps": st["singular_steps"],
+        "diverged": st["diverged"],
+        "settling_time": settling_time(roll.t, band),
+        "final_distance_error_max": float(np.nanmax(np.abs(roll.distance[final] - scn.d_des))),
+        "final_e_p_max": float(np.nanmax(np.abs(roll.e_p[final]))),
+        "final_e_q_max": float(np.nanmax(np.abs(roll.e_q[final]))),
+        "integral_u2": st["integral_u2"],
+        "saturation_fraction": st["saturated_evaluations"] / evals,
+        "held_at_bound": st["held_p"] + st["held_q"] + st["held_v"],
+        "max_abs_force": float(u_abs[..., :3].max()) if u_abs.size else float("nan"),
+        "max_abs_torque": float(u_abs[..., 3:].max()) if u_abs.size else float("nan"),
+        "total_variation_u": float(np.nansum(np.abs(np.diff(roll.u, axis=0)))),
+    }
+    return out
