@@ -141,7 +141,7 @@ def _track(
     for i in range(xb.shape[0]):
         for c in range(6):
             vc = xb[i, 7 + c] if c < 3 else xb[i, 10 + c - 3]
-            rv = rho_exp(t, rho_v0b[i, c], agent_f[i, 1], agent_f[i, 2])
+            rv = rho_exp(t, rho_v0b[i, c], agent_f[i, 2 + c], agent_f[i, 1])
             mv = margin_sym((vc - vdes[i, c]) / rv)
             if mv < min_mv[i]:
                 min_mv[i] = mv

@@ -20,7 +20,8 @@ section                 keys
                         ``d_des`` [m], ``q_des`` (3 per edge) [rad]
 ``[envelope]``          ``rho_p_inf`` [m^2], ``l_p`` [1/s], ``rho_q0``, ``rho_q_inf`` [rad],
                         ``l_q`` [1/s], ``C_col``, ``C_con`` [m^2] (default: from the geometry)
-``[velocity]``          ``gamma``, ``rho_v_inf``, ``l_v`` [1/s], ``rho_v0_gain``,
+``[velocity]``          ``gamma``, ``rho_v_inf`` [m/s], ``rho_omega_inf`` [rad/s] (default:
+                        ``rho_v_inf``), ``l_v`` [1/s], ``rho_v0_gain``,
                         ``rho_v0_offset`` (``rho_v0 = gain |e_v(0)| + offset``)
 ``[dynamics]``          ``mass`` [kg] and ``inertia`` [kg m^2] ranges, ``gravity`` [m/s^2]
 ``[disturbance]``       ``sinusoid_amplitude``, ``sinusoid_frequency`` [rad/s], ``sinusoid_a1``,
@@ -81,7 +82,7 @@ SECTIONS: dict[str, tuple[str, ...]] = {
     ),
     "graph": ("edges", "topology", "tree_seed", "max_degree", "d_des", "q_des"),
     "envelope": ("rho_p_inf", "l_p", "rho_q0", "rho_q_inf", "l_q", "C_col", "C_con"),
-    "velocity": ("gamma", "rho_v_inf", "l_v", "rho_v0_gain", "rho_v0_offset"),
+    "velocity": ("gamma", "rho_v_inf", "rho_omega_inf", "l_v", "rho_v0_gain", "rho_v0_offset"),
     "dynamics": ("mass", "inertia", "gravity"),
     "disturbance": (
         "sinusoid_amplitude",
@@ -233,6 +234,7 @@ class Scenario:
     # velocity level
     gamma: Any = 5.0
     rho_v_inf: Any = 0.1
+    rho_omega_inf: Any = None
     l_v: Any = 1.0
     rho_v0_gain: float = 2.0
     rho_v0_offset: float = 0.5
@@ -372,7 +374,9 @@ class Scenario:
             s(self, name, arr)
 
         # --- velocity level (per agent)
-        for name in ("gamma", "rho_v_inf", "l_v"):
+        if self.rho_omega_inf is None:
+            s(self, "rho_omega_inf", self.rho_v_inf)
+        for name in ("gamma", "rho_v_inf", "rho_omega_inf", "l_v"):
             arr = _per(name, getattr(self, name), n, "agent")
             _check_positive(name, arr, "agent")
             s(self, name, arr)

@@ -148,7 +148,7 @@ def _assemble(sim: TeamSimulator, ts, xs, us, controller, method, seed) -> Rollo
         )
     e_v = np.concatenate([v, w], axis=-1) - vdes
     rho_v = rho_exp_array(
-        ts[:, None, None], sim.rho_v0[0][None], scn.rho_v_inf[None, :, None], scn.l_v[None, :, None]
+        ts[:, None, None], sim.rho_v0[0][None], sim.agent_f[None, :, 2:8], scn.l_v[None, :, None]
     )
     s = sim.stats[0]
     stats = {

@@ -70,8 +70,18 @@ def pack_edges(scenario) -> np.ndarray:
 
 
 def pack_agents(scenario) -> np.ndarray:
-    """Per-agent velocity-level parameters ``gamma, rho_v_inf, l_v``, shape (N, 3)."""
-    return np.stack([scenario.gamma, scenario.rho_v_inf, scenario.l_v], axis=1).astype(float)
+    """Per-agent velocity-level parameters ``gamma, l_v, rho_inf (6)``, shape (N, 8).
+
+    ``rho_inf`` is ``rho_v_inf`` for the three linear and ``rho_omega_inf`` for the three
+    angular components.
+    """
+    s = scenario
+    out = np.empty((s.n_agents, 8))
+    out[:, 0] = s.gamma
+    out[:, 1] = s.l_v
+    out[:, 2:5] = s.rho_v_inf[:, None]
+    out[:, 5:8] = s.rho_omega_inf[:, None]
+    return out
 
 
 @njit(cache=True)
@@ -283,7 +293,7 @@ def ppc_team(
 ) -> None:
     """The PPC protocol for one team: ``u`` (N, 6) from the state ``x`` (N, NX) at ``t``.
 
-    agent_f : (N, 3) ``gamma, rho_v_inf, l_v``; rho_v0 : (N, 6) from :func:`rho_v0_rule`.
+    agent_f : (N, 8) from :func:`pack_agents`; rho_v0 : (N, 6) from :func:`rho_v0_rule`.
     counters[0:3] += held distance / orientation / velocity errors (no saturation here).
     """
     team_desired_velocity(x, t, edges, edge_f, ptr, nbr, edg, sgn, scratch, vdes, counters)
@@ -294,7 +304,7 @@ def ppc_team(
             v[c] = x[i, 7 + c]
             v[3 + c] = x[i, 10 + c]
         for c in range(6):
-            rho_v[c] = rho_exp(t, rho_v0[i, c], agent_f[i, 1], agent_f[i, 2])
+            rho_v[c] = rho_exp(t, rho_v0[i, c], agent_f[i, 2 + c], agent_f[i, 1])
         counters[2] += ppc_velocity_law(v, vdes[i], rho_v, agent_f[i, 0], u[i])
 
 
