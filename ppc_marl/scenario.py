@@ -8,7 +8,8 @@ sections, so overrides are flat keywords: ``load_scenario("default", n_agents=6,
 ======================  =====================================================================
 section                 keys
 ======================  =====================================================================
-(top level)             ``name``, ``description``, ``n_agents`` (required)
+(top level)             ``name``, ``description``, ``n_agents`` (required), ``extends``
+                        (a shipped scenario name or a path: its keys are the defaults)
 ``[agents]``            ``radius`` r_i [m], ``sensing_range`` s_i [m]
 ``[initial]``           explicit: ``positions`` (N x 3) [m], ``attitudes`` (N x 3 ZYX Euler) [rad],
                         ``velocities`` (N x 3) [m/s], ``angular_velocities`` (N x 3 body) [rad/s];
@@ -723,6 +724,8 @@ def _flatten(data: dict, source: str) -> dict:
                         f"{', '.join(SECTIONS[key])}"
                     )
                 flat[sub] = v
+        elif key == "extends":
+            flat[key] = val
         else:
             if key not in SECTIONS[""]:
                 where = _FIELD_SECTION.get(key)
@@ -732,8 +735,6 @@ def _flatten(data: dict, source: str) -> dict:
                     f"{', '.join(SECTIONS[''])} and the sections {', '.join(s for s in SECTIONS if s)}"
                 )
             flat[key] = val
-    if "n_agents" not in flat:
-        raise ValueError(f"{source}: n_agents is required")
     return flat
 
 
@@ -774,6 +775,30 @@ def _apply_overrides(base: Scenario | dict, overrides: dict) -> Scenario:
     return Scenario(**fields)
 
 
+def _load_flat(name_or_path, _chain: tuple = ()) -> tuple[dict, str]:
+    """A file's flat key dict, with ``extends`` resolved (the base's keys first)."""
+    data, source = _resolve(name_or_path)
+    flat = _flatten(data, source)
+    base = flat.pop("extends", None)
+    if base is not None:
+        if base in _chain or base == name_or_path:
+            raise ValueError(f"{source}: extends = {base!r} makes a cycle")
+        base_flat, _ = _load_flat(base, _chain + (name_or_path,))
+        for key in ("name", "description"):
+            base_flat.pop(key, None)
+        base_flat.update(flat)
+        flat = base_flat
+        # an explicit choice in this file replaces the base's alternative
+        for a, b in (("positions", "distance_range"), ("edges", "topology")):
+            if a in data.get(_FIELD_SECTION[a], {}):
+                flat.pop(b, None)
+            if b in data.get(_FIELD_SECTION[b], {}):
+                flat.pop(a, None)
+    if "n_agents" not in flat:
+        raise ValueError(f"{source}: n_agents is required")
+    return flat, source
+
+
 def load_scenario(name_or_path: str | Path = "default", **overrides) -> Scenario:
     """Load a scenario by name (a file in ``envs/``) or path, with validated overrides.
 
@@ -784,8 +809,7 @@ def load_scenario(name_or_path: str | Path = "default", **overrides) -> Scenario
     **overrides
         Flat field names (e.g. ``n_agents=6``, ``dt=1e-3``). Unknown names raise ``TypeError``.
     """
-    data, source = _resolve(name_or_path)
-    flat = _flatten(data, source)
+    flat, source = _load_flat(name_or_path)
     flat.setdefault("name", Path(str(name_or_path)).stem)
     flat["source"] = source
     try:
