@@ -308,11 +308,13 @@ def _run_solve_ivp(sim, controller, n_periods, noise, record_every, rtol, atol, 
         sol = solve_ivp(rhs, (t0, t1), y, method=ivp_method, rtol=rtol, atol=atol,
                         t_eval=grid if len(grid) else None, events=margin)  # fmt: skip
         nfev += sol.nfev
+        sol_t = np.atleast_1d(np.asarray(sol.t, dtype=float))
+        sol_y = np.asarray(sol.y, dtype=float).reshape(n * NX, -1)
         if len(grid):
-            for k in range(sol.t.size):
-                rec_t.append(float(sol.t[k]))
-                rec_x.append(sol.y[:, k].reshape(n, NX).copy())
-        y = sol.y[:, -1].copy() if sol.t.size else y
+            for k in range(sol_t.size):
+                rec_t.append(float(sol_t[k]))
+                rec_x.append(sol_y[:, k].reshape(n, NX).copy())
+        y = sol_y[:, -1].copy() if sol_t.size else y
         if sol.status == 1:  # terminal event
             stopped = True
             te = float(sol.t_events[0][0])
