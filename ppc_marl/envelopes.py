@@ -73,11 +73,11 @@ def clamp_open(xi: float, lo: float, hi: float) -> tuple[float, bool]:
     """Hold ``xi`` inside ``(lo, hi)`` at ``BOUNDARY_HOLD * (hi - lo)`` from a bound.
 
     Returns the held value and whether holding was needed (the error reached its bound,
-    or was NaN, which is held at the middle of the interval).
+    or was NaN, which is held at zero error, i.e. no push, when 0 lies in the interval).
     """
     pad = BOUNDARY_HOLD * (hi - lo)
     if xi != xi:
-        return 0.5 * (lo + hi), True
+        return (0.0 if lo < 0.0 < hi else 0.5 * (lo + hi)), True
     if xi < lo + pad:
         return lo + pad, True
     if xi > hi - pad:

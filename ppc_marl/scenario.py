@@ -586,7 +586,9 @@ class Scenario:
 
         The draw is valid by construction: every edge length in ``distance_range``,
         every pair of agents at least ``r_i + r_j + clearance`` apart, every
-        ``|e_q(0)|`` below ``attitude_spread < rho_q0`` and ``|theta| < pi/2 - margin``.
+        ``|e_q(0)|`` below ``attitude_spread < rho_q0`` and every pitch within
+        ``attitude_range`` (< pi/2 - singularity_margin). The tree is grown from agent_0
+        outward; edge directions are random around the parent edge's direction.
         """
         if self.positions is not None:
             return self.explicit_initial_state()
@@ -651,11 +653,6 @@ def _random_tree_edges(n: int, seed: int, max_degree: int) -> np.ndarray:
     return np.asarray(edges, dtype=np.int64)
 
 
-def _unit_vectors(rng: np.random.Generator, count: int) -> np.ndarray:
-    u = rng.standard_normal((count, 3))
-    return u / np.linalg.norm(u, axis=1, keepdims=True)
-
-
 def _sample_formation(scn: Scenario, rng: np.random.Generator) -> InitialState:
     n = scn.n_agents
     ptr, nbr, edge, sign = scn.graph.csr
@@ -667,6 +664,7 @@ def _sample_formation(scn: Scenario, rng: np.random.Generator) -> InitialState:
         q[0] = rng.uniform(-scn.attitude_range, scn.attitude_range, 3)
         placed = np.zeros(n, dtype=bool)
         placed[0] = True
+        parent = np.full(n, -1)
         order = [0]
         ok = True
         for i in order:
@@ -675,8 +673,13 @@ def _sample_formation(scn: Scenario, rng: np.random.Generator) -> InitialState:
                 if placed[j]:
                     continue
                 k = int(edge[idx])
+                # grow outward (away from i's own parent) so large trees do not crowd
+                out = p[i] - p[parent[i]] if parent[i] >= 0 else np.zeros(3)
+                out /= max(np.linalg.norm(out), 1e-12)
                 for _try in range(100):
-                    cand = p[i] + rng.uniform(lo, hi) * _unit_vectors(rng, 1)[0]
+                    u = out + rng.standard_normal(3)
+                    u /= np.linalg.norm(u)
+                    cand = p[i] + rng.uniform(lo, hi) * u
                     gap = np.linalg.norm(p[placed] - cand, axis=1) - (
                         scn.radius[placed] + scn.radius[j] + scn.clearance
                     )
@@ -686,9 +689,21 @@ def _sample_formation(scn: Scenario, rng: np.random.Generator) -> InitialState:
                     ok = False
                     break
                 p[j] = cand
+                parent[j] = i
                 # e_q = q_tail - q_head - q_des; draw the error, solve for the new agent
-                e = rng.uniform(-scn.attitude_spread, scn.attitude_spread, 3)
-                if sign[idx] > 0:  # i is the tail, j the head
+                spread = scn.attitude_spread
+                e = rng.uniform(-spread, spread, 3)
+                # the pitch error is drawn so that |theta_j| <= attitude_range (no drift
+                # towards the singularity along deep trees)
+                tail = sign[idx] > 0  # i is the tail, j the head
+                th, qd, cap = q[i, 1], scn.q_des[k, 1], scn.attitude_range
+                lo_e, hi_e = (th - qd - cap, th - qd + cap) if tail else (-cap - th - qd, cap - th - qd)
+                lo_e, hi_e = max(lo_e, -spread), min(hi_e, spread)
+                if lo_e > hi_e:
+                    ok = False
+                    break
+                e[1] = rng.uniform(lo_e, hi_e)
+                if tail:
                     q[j] = q[i] - scn.q_des[k] - e
                 else:
                     q[j] = q[i] + scn.q_des[k] + e

@@ -29,6 +29,8 @@ so it never returns NaN or inf.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -123,10 +125,11 @@ def ppc_desired_velocity(
         ep = dx * dx + dy * dy + dz * dz - d2[s]
         xi, h = clamp_open(ep / rho_p[s], -c_col[s], c_con[s])
         held_p += h
-        g = 2.0 * r_dist(xi, c_col[s], c_con[s]) * eps_dist(xi, c_col[s], c_con[s]) / rho_p[s]
-        ax += g * dx
-        ay += g * dy
-        az += g * dz
+        if math.isfinite(ep):  # a non-finite relative position gives no direction: no push
+            g = 2.0 * r_dist(xi, c_col[s], c_con[s]) * eps_dist(xi, c_col[s], c_con[s]) / rho_p[s]
+            ax += g * dx
+            ay += g * dy
+            az += g * dz
         for n in range(3):
             xq, hq = clamp_open(eq_seen[s, n] / rho_q[s], -1.0, 1.0)
             held_q += hq
@@ -137,6 +140,8 @@ def ppc_desired_velocity(
                 b1 += val
             else:
                 b2 += val
+    if not (math.isfinite(phi) and math.isfinite(theta)):
+        phi = theta = 0.0
     ji = jq_inv(phi, theta)
     vdes[0] = -ax
     vdes[1] = -ay
