@@ -46,14 +46,17 @@ def cmd_paper(args) -> int:
     wall = time.perf_counter() - t0
     made = _write_rollout(roll, Path(args.out), figures=True)
     m = roll.metrics
-    print(f"paper_n4 reproduction: PPC, method={args.method}, seed={args.seed}, "
-          f"{roll.t[-1]:.3g} s simulated in {wall:.2f} s wall (compile included on first use)")  # fmt: skip
+    print(
+        f"paper_n4 reproduction: PPC, method={args.method}, seed={args.seed}, "
+        f"{roll.t[-1]:.3g} s simulated in {wall:.2f} s wall (compile included on first use)"
+    )
     print("minimum normalized margins over every physics step (1: zero error, 0: on the bound):")
     for k, (mp, mq) in enumerate(zip(m["min_margin_p_per_edge"], m["min_margin_q_per_edge"],
                                      strict=True)):  # fmt: skip
         a, b = roll.scenario.edges[k]
         print(f"  edge {k} ({a}-{b}): distance {mp:.4f}  orientation {mq:.4f}")
-    print("  velocity level per agent: " + "  ".join(f"{v:.4f}" for v in m["min_margin_v_per_agent"]))
+    per_agent = "  ".join(f"{v:.4f}" for v in m["min_margin_v_per_agent"])
+    print(f"  velocity level per agent: {per_agent}")
     print(_metrics_table(m))
     print("wrote " + ", ".join(str(p) for p in made))
     held = m["envelopes_held"] and m["velocity_envelopes_held"]

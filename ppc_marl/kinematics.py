@@ -92,10 +92,20 @@ def jq_inv(phi: float, theta: float) -> np.ndarray:
 
 @njit(cache=True)
 def euler_from_quat(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
-    """ZYX Euler angles ``(phi, theta, psi)`` of a unit quaternion; ``theta`` in [-pi/2, pi/2]."""
-    phi = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    """ZYX Euler angles ``(phi, theta, psi)`` of a unit quaternion; ``theta`` in [-pi/2, pi/2].
+
+    At gimbal lock (``|theta| = pi/2`` to 1e-12) only ``psi - phi`` (or ``psi + phi``) is
+    defined: ``phi = 0`` is returned with the ``psi`` that reproduces the rotation.
+    """
     s = 2.0 * (w * y - z * x)
-    s = min(1.0, max(-1.0, s))
+    if abs(s) > 1.0 - 1e-12:
+        # R01 = 2(xy - wz), R11 = 1 - 2(x^2 + z^2); with phi = 0, psi = atan2(-R01, R11)
+        return (
+            0.0,
+            math.copysign(0.5 * math.pi, s),
+            math.atan2(-2.0 * (x * y - w * z), 1.0 - 2.0 * (x * x + z * z)),
+        )
+    phi = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
     theta = math.asin(s)
     psi = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     return phi, theta, psi

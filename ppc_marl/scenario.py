@@ -370,7 +370,8 @@ class Scenario:
                     raise ValueError(
                         f"edge {k0}: {name} = {arr[k0]:.6g} m^2 exceeds the geometric value "
                         f"{geo[k0]:.6g} m^2; a larger value would not keep the agents "
-                        f"{'apart' if name == 'C_col' else 'connected'} (allowed: (0, {geo[k0]:.6g}])"
+                        f"{'apart' if name == 'C_col' else 'connected'} "
+                        f"(allowed: (0, {geo[k0]:.6g}])"
                     )
             s(self, name, arr)
 
@@ -697,7 +698,10 @@ def _sample_formation(scn: Scenario, rng: np.random.Generator) -> InitialState:
                 # towards the singularity along deep trees)
                 tail = sign[idx] > 0  # i is the tail, j the head
                 th, qd, cap = q[i, 1], scn.q_des[k, 1], scn.attitude_range
-                lo_e, hi_e = (th - qd - cap, th - qd + cap) if tail else (-cap - th - qd, cap - th - qd)
+                if tail:
+                    lo_e, hi_e = th - qd - cap, th - qd + cap
+                else:
+                    lo_e, hi_e = -cap - th - qd, cap - th - qd
                 lo_e, hi_e = max(lo_e, -spread), min(hi_e, spread)
                 if lo_e > hi_e:
                     ok = False
@@ -747,7 +751,8 @@ def _flatten(data: dict, source: str) -> dict:
                 hint = f" (it belongs in [{where}])" if where else ""
                 raise ValueError(
                     f"{source}: unknown top-level key {key!r}{hint}; valid: "
-                    f"{', '.join(SECTIONS[''])} and the sections {', '.join(s for s in SECTIONS if s)}"
+                    f"{', '.join(SECTIONS[''])}, extends, and the sections "
+                    f"{', '.join(s for s in SECTIONS if s)}"
                 )
             flat[key] = val
     return flat
@@ -796,9 +801,15 @@ def _load_flat(name_or_path, _chain: tuple = ()) -> tuple[dict, str]:
     flat = _flatten(data, source)
     base = flat.pop("extends", None)
     if base is not None:
-        if base in _chain or base == name_or_path:
+        here = Path(source)
+        if (str(base).endswith(".toml") or "/" in str(base)) and not Path(base).is_absolute():
+            # a relative path is relative to the file that extends it
+            base = str((here.parent / base) if here.exists() else Path(base))
+        key = str(Path(base).resolve()) if str(base).endswith(".toml") else str(base)
+        mine = str(here.resolve()) if here.exists() else str(name_or_path)
+        if key in _chain or key == mine:
             raise ValueError(f"{source}: extends = {base!r} makes a cycle")
-        base_flat, _ = _load_flat(base, _chain + (name_or_path,))
+        base_flat, _ = _load_flat(base, _chain + (mine,))
         for key in ("name", "description"):
             base_flat.pop(key, None)
         base_flat.update(flat)

@@ -339,13 +339,13 @@ def _run_solve_ivp(sim, controller, n_periods, noise, record_every, rtol, atol, 
     xs = np.stack(rec_x)
     # unit-norm quaternions for reporting (the integrator itself does not project)
     xs[..., 3:7] /= np.linalg.norm(xs[..., 3:7], axis=-1, keepdims=True)
-    us = np.stack([control(np.ascontiguousarray(x), t).copy() for t, x in zip(ts, xs)])
+    us = np.stack([control(np.ascontiguousarray(x), t).copy() for t, x in zip(ts, xs, strict=True)])
     # statistics of the recorded samples (the adaptive steps are not tracked one by one)
     sim.x[0] = xs[-1]
     sim.min_mp[:] = np.inf
     sim.min_mq[:] = np.inf
     sim.min_mv[:] = np.inf
-    for t, x in zip(ts, xs):
+    for t, x in zip(ts, xs, strict=True):
         _margins(sim, np.ascontiguousarray(x[None]), t, sim.min_mp, sim.min_mq, sim.min_mv)
     sim.stats[0, cl.STAT_EVALS] = nfev
     sim.stats[0, cl.STAT_STEPS] = len(ts) - 1

@@ -165,6 +165,13 @@ def test_cli_paper_writes_figures_and_csv(tmp_path, capsys):
     assert rc == 0
     out = capsys.readouterr().out
     assert "every envelope held" in out
-    for f in ("fig2_distance_errors.png", "fig3_orientation_errors.png", "fig4_distances.png",
-              "fig5_velocity_errors.png", "fig6_inputs.png", "trajectory.csv", "metrics.json"):
+    for f in (
+        "fig2_distance_errors.png",
+        "fig3_orientation_errors.png",
+        "fig4_distances.png",
+        "fig5_velocity_errors.png",
+        "fig6_inputs.png",
+        "trajectory.csv",
+        "metrics.json",
+    ):
         assert (tmp_path / f).stat().st_size > 1000 or f == "metrics.json"
