@@ -109,6 +109,8 @@ def _track(
     min_mp,
     min_mq,
     min_mv,
+    min_d2,
+    max_d2,
     stats_b,
     dummy,
 ):
@@ -131,6 +133,10 @@ def _track(
         if mp <= 0.0 or mq <= 0.0:
             viol = True
         d2 = e_p[k] + edge_f[k, 0]
+        if d2 < min_d2[k]:
+            min_d2[k] = d2
+        if d2 > max_d2[k]:
+            max_d2[k] = d2
         if d2 <= d_col2[k]:
             coll = True
         if d2 >= d_con2[k]:
@@ -213,6 +219,8 @@ def run_closed_loop(
     min_mp,
     min_mq,
     min_mv,
+    min_d2,
+    max_d2,
     track_initial,
 ):
     """Advance B copies by ``n_periods`` control periods (in place).
@@ -230,7 +238,8 @@ def run_closed_loop(
     d_col2, d_con2 : (M,) squared collision/connectivity distances; theta_max : [rad].
     rec_every : record the state and action every this many periods (0: never) into
     rec_x (R, B, N, NX) and rec_u (R, B, N, 6), R = n_periods // rec_every + 1 (last row:
-    the final state). stats (B, N_STATS), min_mp/min_mq (B, M), min_mv (B, N): updated.
+    the final state). stats (B, N_STATS), min_mp/min_mq (B, M), min_mv (B, N) and the
+    extreme squared edge lengths min_d2/max_d2 (B, M): updated at every physics step.
     """
     nb, n = x.shape[0], x.shape[1]
     m = edges.shape[0]
@@ -277,6 +286,8 @@ def run_closed_loop(
                 min_mp[b],
                 min_mq[b],
                 min_mv[b],
+                min_d2[b],
+                max_d2[b],
                 sb,
                 dummy,
             )
@@ -484,6 +495,8 @@ def run_closed_loop(
                     min_mp[b],
                     min_mq[b],
                     min_mv[b],
+                    min_d2[b],
+                    max_d2[b],
                     sb,
                     dummy,
                 )

@@ -95,6 +95,8 @@ class TeamSimulator:
         self.min_mp = np.full((self.batch, scn.n_edges), np.inf)
         self.min_mq = np.full((self.batch, scn.n_edges), np.inf)
         self.min_mv = np.full((self.batch, scn.n_agents), np.inf)
+        self.min_d2 = np.full((self.batch, scn.n_edges), np.inf)
+        self.max_d2 = np.full((self.batch, scn.n_edges), -np.inf)
         self._tracked_initial = False
 
     def ppc_desired_velocity(self, x: np.ndarray, t: float) -> np.ndarray:
@@ -169,7 +171,8 @@ class TeamSimulator:
             self.team.gust_clip, noise, scn.gravity,
             self.d_col2, self.d_con2, self.theta_max,
             record_every, rec_x, rec_u,
-            self.stats, self.min_mp, self.min_mq, self.min_mv, not self._tracked_initial,
+            self.stats, self.min_mp, self.min_mq, self.min_mv, self.min_d2, self.max_d2,
+            not self._tracked_initial,
         )  # fmt: skip
         self._tracked_initial = True
         self.t += n_periods * scn.substeps * scn.dt
