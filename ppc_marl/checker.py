@@ -55,3 +55,160 @@ def check_scenario(
         f"envelope; smallest margins p {sim.min_mp.min():.3f}, q {sim.min_mq.min():.3f}, "
         f"v {sim.min_mv.min():.3f}"
     )
+
+
+class EnvCheckError(AssertionError):
+    """A breach found by :func:`check_env`; the message names the check and the agent."""
+
+
+def _fail(check: str, msg: str):
+    raise EnvCheckError(f"check_env [{check}]: {msg}")
+
+
+def _episode(par, seed: int, policy=None, max_steps: int | None = None):
+    """Run one episode with seeded random actions (or ``policy``); record everything."""
+    obs, infos = par.reset(seed=seed)
+    rng = np.random.default_rng(seed + 12345)
+    rec = [("reset", obs, infos)]
+    steps = 0
+    while par.agents and (max_steps is None or steps < max_steps):
+        if policy is None:
+            acts = {a: rng.uniform(-1, 1, 6).astype(np.float32) for a in par.agents}
+            acts = {a: np.where(np.isinf(par.action_space(a).high), 0.0, v).astype(np.float32)
+                    for a, v in acts.items()}  # fmt: skip
+        else:
+            acts = policy.act(obs)
+        out = par.step(acts)
+        obs = out[0]
+        rec.append(("step", *out))
+        steps += 1
+    return rec
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, np.ndarray):
+        return np.array_equal(a, b, equal_nan=True)
+    return a == b or (a != a and b != b)
+
+
+def check_env(env, *, seed: int = 0, num_cycles: int = 200, render: bool = True) -> dict:
+    """Run the ecosystem's env tests and stricter ones on a ppc_marl ParallelEnv.
+
+    PettingZoo's ``parallel_api_test``, ``api_test`` on the AEC form, ``render_test``
+    (``rgb_array`` only where there is no display), ``max_cycles_test`` and
+    ``state_test``; then: whole-trajectory seed determinism; observations inside their
+    space with the space's dtype; Python ``bool`` / ``float`` types; locality
+    (perturbing a non-neighbour's initial state leaves an agent's first observation and
+    PPC action unchanged); the reward decomposition; no NaN or inf over a full episode
+    of random actions. Raises :class:`EnvCheckError` on any breach; returns a summary.
+    """
+    import types
+    import warnings
+
+    from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, render_test
+    from pettingzoo.test.state_test import state_test
+
+    from .env import FormationParallelEnv, parallel_to_aec
+    from .policies import PPCPolicy
+    from .render import has_display
+
+    base = getattr(env, "unwrapped", env)
+    if not isinstance(base, FormationParallelEnv):
+        raise TypeError(f"check_env needs a FormationParallelEnv, got {type(env).__name__}")
+    fresh = base.fresh_copy
+    summary: dict = {"scenario": base.scenario.name}
+    short = min(num_cycles, base.max_cycles)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # PettingZoo warns about unbounded Boxes
+        parallel_api_test(fresh(render_mode=None), num_cycles=short)
+        api_test(parallel_to_aec(fresh(render_mode=None)), num_cycles=short)
+        state_test(parallel_to_aec(fresh(render_mode=None)), fresh(render_mode=None))
+        module = types.SimpleNamespace(
+            parallel_env=lambda **kw: fresh(render_mode=None, **kw),
+            env=lambda **kw: parallel_to_aec(fresh(render_mode=None, **kw)),
+        )
+        max_cycles_test(module)
+        if render:
+            headless = not has_display()
+
+            def make(render_mode=None):
+                e = fresh(render_mode="rgb_array" if headless else render_mode)
+                if headless:
+                    e.metadata = {**e.metadata, "render_modes": ["rgb_array"]}
+                return parallel_to_aec(e)
+
+            render_test(make)
+    summary["pettingzoo"] = "parallel_api, api, state, max_cycles, render passed"
+
+    # whole-trajectory determinism, over a full-length episode (no early termination)
+    a = _episode(fresh(render_mode=None, terminate_on=()), seed)
+    b = _episode(fresh(render_mode=None, terminate_on=()), seed)
+    if not _same(a, b):
+        first = next(k for k, (x, y) in enumerate(zip(a, b, strict=False)) if not _same(x, y))
+        _fail("seed", f"two envs reset with seed={seed} differ at step {first}")
+    c = _episode(fresh(render_mode=None, terminate_on=()), seed + 1, max_steps=1)
+    if _same(a[0][1], c[0][1]) and base.scenario.is_sampled:
+        _fail("seed", "different seeds gave the same first observation")
+    summary["steps_checked"] = len(a) - 1
+
+    # spaces, types, finiteness, reward decomposition over that whole episode
+    probe = fresh(render_mode=None)
+    for k, rec in enumerate(a):
+        obs = rec[1]
+        for agent, o in obs.items():
+            space = probe.observation_space(agent)
+            if o.dtype != space.dtype or o.shape != space.shape:
+                _fail("spaces", f"step {k}, {agent}: observation {o.dtype}{o.shape}, space "
+                      f"{space.dtype}{space.shape}")  # fmt: skip
+            if not np.all(np.isfinite(o)):
+                _fail("finite", f"step {k}, {agent}: non-finite observation under random actions")
+            if not space.contains(o):
+                _fail("spaces", f"step {k}, {agent}: observation outside its space")
+        if rec[0] == "reset":
+            continue
+        _, _, rew, term, trunc, infos = rec
+        for agent in rew:
+            if type(rew[agent]) is not float:
+                _fail("types", f"step {k}, {agent}: reward is {type(rew[agent]).__name__}")
+            if type(term[agent]) is not bool or type(trunc[agent]) is not bool:
+                _fail("types", f"step {k}, {agent}: terminations/truncations must be bool")
+            info = infos[agent]
+            if type(info["cost"]) is not float:
+                _fail("types", f"step {k}, {agent}: cost is {type(info['cost']).__name__}")
+            total = sum(info["reward_terms"].values())
+            if not np.isclose(total, rew[agent], rtol=1e-12, atol=1e-12):
+                _fail("reward", f"step {k}, {agent}: terms sum to {total}, reward {rew[agent]}")
+            if not np.isfinite(rew[agent]):
+                _fail("finite", f"step {k}, {agent}: non-finite reward")
+
+    # locality: a non-neighbour's initial state does not reach agent i
+    scn = base.scenario
+    nonlocal_pairs = [(i, j) for i in range(scn.n_agents) for j in range(scn.n_agents)
+                      if j != i and j not in scn.graph.neighbours(i)]  # fmt: skip
+    if nonlocal_pairs:
+        i, j = nonlocal_pairs[0]
+        e1 = fresh(render_mode=None)
+        o1, _ = e1.reset(seed=seed)
+        st = e1.sim.initial_states[0]
+        v = st.v.copy()
+        w = st.omega.copy()
+        v[j] += 0.05
+        w[j] -= 0.05
+        e2 = fresh(render_mode=None)
+        o2, _ = e2.reset(seed=seed, options={"initial_state": {"v": v, "omega": w}})
+        ai, aj = f"agent_{i}", f"agent_{j}"
+        if np.array_equal(o1[aj], o2[aj]):
+            _fail("locality", f"perturbing {aj} did not change its own observation")
+        if not np.array_equal(o1[ai], o2[ai]):
+            _fail("locality", f"{ai}'s observation depends on non-neighbour {aj}")
+        u1 = PPCPolicy(e1).act(o1)[ai]
+        u2 = PPCPolicy(e2).act(o2)[ai]
+        if not np.array_equal(u1, u2):
+            _fail("locality", f"{ai}'s PPC action depends on non-neighbour {aj}")
+        summary["locality"] = f"{ai} unaffected by {aj}"
+    return summary

@@ -125,6 +125,29 @@ class TeamSimulator:
         return rho_v0_rule(x, self.ppc_desired_velocity(x, t), scn.rho_v0_gain, scn.rho_v0_offset)
 
     # ------------------------------------------------------------------ stepping
+    def step_external(self, u: np.ndarray, noise: np.ndarray) -> None:
+        """One control period with the given held actions ``u`` (B, N, 6) [N, N m].
+
+        The lean path of an environment step (no recording); same physics as
+        ``advance(1, noise, "external", "zoh", u_ext=u)``.
+        """
+        scn = self.scenario
+        if not hasattr(self, "_no_rec"):
+            self._no_rec = (np.zeros((0, 1, 1, NX)), np.zeros((0, 1, 1, 6)))
+        cl.run_closed_loop(
+            self.x, self.t, 1, scn.substeps, scn.dt, cl.ZOH, cl.EXTERNAL,
+            self.edges, self.edge_f, self.ptr, self.nbr, self.edg, self.sgn, self.agent_f,
+            self.rho_v0, self.gains, self.u_max, u.reshape((1,) + self.x.shape[:2] + (6,)),
+            self.team.params, self.gust, self.team.gust_sigma, self.gust_decay,
+            self.team.gust_clip, noise, scn.gravity,
+            self.d_col2, self.d_con2, self.theta_max,
+            0, self._no_rec[0], self._no_rec[1],
+            self.stats, self.min_mp, self.min_mq, self.min_mv, self.min_d2, self.max_d2,
+            not self._tracked_initial,
+        )  # fmt: skip
+        self._tracked_initial = True
+        self.t += scn.substeps * scn.dt
+
     def draw_noise(self, rng: np.random.Generator, n_periods: int) -> np.ndarray:
         """Gust noise for ``n_periods`` periods, (P, B, N, 6) (empty when gusts are off)."""
         if not self.gust_on:

@@ -385,7 +385,7 @@ def _one_slot(rel, eq, d2=4.0, c_col=3.0, c_con=5.0, rho_p=1.0, rho_q=1.0):
         1,
         np.array([rel], dtype=float),
         np.array([eq], dtype=float),
-        np.array([d2]),
+        np.array([np.dot(rel, rel) - d2]),
         np.array([c_col]),
         np.array([c_con]),
         np.array([rho_p]),

@@ -91,7 +91,7 @@ def ppc_desired_velocity(
     n_slots: int,
     rel_p: np.ndarray,
     eq_seen: np.ndarray,
-    d2: np.ndarray,
+    e_p: np.ndarray,
     c_col: np.ndarray,
     c_con: np.ndarray,
     rho_p: np.ndarray,
@@ -107,7 +107,8 @@ def ppc_desired_velocity(
     n_slots : number of valid neighbour slots (the first ``n_slots`` rows are used)
     rel_p : (K, 3) ``p_i - p_j`` [m]
     eq_seen : (K, 3) ``D_ik e_q,k`` [rad], wrapped
-    d2 : (K,) ``d_k^2`` [m^2]; c_col, c_con : (K,) [m^2]
+    e_p : (K,) ``|p_i - p_j|^2 - d_k^2`` [m^2] (given, so that a caller holding it, e.g.
+    from an observation, needs no square root); c_col, c_con : (K,) [m^2]
     rho_p : (K,) normalized distance envelopes; rho_q : (K,) [rad]
     phi, theta : the agent's roll and pitch [rad]
     vdes : (6,) written: ``(pdot_des [m/s], omega_des [rad/s], body frame)``
@@ -122,10 +123,10 @@ def ppc_desired_velocity(
     held_q = 0
     for s in range(n_slots):
         dx, dy, dz = rel_p[s, 0], rel_p[s, 1], rel_p[s, 2]
-        ep = dx * dx + dy * dy + dz * dz - d2[s]
+        ep = e_p[s]
         xi, h = clamp_open(ep / rho_p[s], -c_col[s], c_con[s])
         held_p += h
-        if math.isfinite(ep):  # a non-finite relative position gives no direction: no push
+        if math.isfinite(ep + dx + dy + dz):  # a non-finite relative state: no push
             g = 2.0 * r_dist(xi, c_col[s], c_con[s]) * eps_dist(xi, c_col[s], c_con[s]) / rho_p[s]
             ax += g * dx
             ay += g * dy
@@ -237,7 +238,7 @@ def team_desired_velocity(
             for c in range(3):
                 rel_p[s, c] = x[i, c] - x[j, c]
                 eq_seen[s, c] = sgn[idx] * e_q[k, c]
-            loc[s, 0] = edge_f[k, 0]
+            loc[s, 0] = e_p[k]
             loc[s, 1] = edge_f[k, 1]
             loc[s, 2] = edge_f[k, 2]
             loc[s, 3] = rho_p[k]
