@@ -227,7 +227,7 @@ def run_closed_loop(
 
     Parameters
     ----------
-    x : (B, N, NX) state, advanced in place. t0 : start time [s].
+    x : (B, N, NX) state, advanced in place. t0 : (B,) start time of each copy [s].
     n_periods, substeps : control periods to run, physics steps per period (K).
     dt : physics step [s]. mode : CONTINUOUS or ZOH. ctrl : PPC, GRADIENT, ZERO or EXTERNAL.
     edges ... sgn : graph arrays (see ``Graph.csr``); agent_f, rho_v0 (B, N, 6): PPC
@@ -263,10 +263,11 @@ def run_closed_loop(
     for b in range(nb):
         xb = x[b]
         sb = stats[b]
+        t0b = t0[b]
         if track_initial:
             _track(
                 xb,
-                t0,
+                t0b,
                 edges,
                 edge_f,
                 ptr,
@@ -293,7 +294,7 @@ def run_closed_loop(
             )
         alive = True
         for p in range(n_periods):
-            tp = t0 + p * substeps * dt
+            tp = t0b + p * substeps * dt
             if alive:
                 counters[:] = 0.0
                 if ctrl == 3:
@@ -475,7 +476,7 @@ def run_closed_loop(
                     break
                 _track(
                     xb,
-                    t0 + (p * substeps + s + 1) * dt,
+                    t0b + (p * substeps + s + 1) * dt,
                     edges,
                     edge_f,
                     ptr,
@@ -506,7 +507,7 @@ def run_closed_loop(
             r = (n_periods + rec_every - 1) // rec_every
             if r < n_rec:
                 if alive:
-                    t_end = t0 + n_periods * substeps * dt
+                    t_end = t0b + n_periods * substeps * dt
                     rec_x[r, b] = xb
                     if ctrl == 3:
                         rec_u[r, b] = np.nan

@@ -331,7 +331,7 @@ class FormationParallelEnv(ParallelEnv):
         costs_l = out.costs.tolist()
         sat_l = saturated.tolist()
         viol_l = out.agent_violations.tolist()
-        t_now = float(sim.t)
+        t_now = float(sim.t[0])
         names = self.task.term_names
         rewards, infos = {}, {}
         for a in live:
@@ -364,7 +364,7 @@ class FormationParallelEnv(ParallelEnv):
         """Global state: per agent p, ZYX q, v, omega (12 each), then t; float32."""
         p, q, v, w = unpack_state(self.sim.x[0])
         flat = np.concatenate([p, q, v, w], axis=1).ravel()
-        return np.concatenate([flat, [self.sim.t]]).astype(np.float32)
+        return np.concatenate([flat, self.sim.t[:1]]).astype(np.float32)
 
     def _make_renderer(self):
         from .render import FrameRenderer
@@ -381,7 +381,7 @@ class FormationParallelEnv(ParallelEnv):
 
         p, q, _, _ = unpack_state(self.sim.x[0])
         rot = np.stack([rotation_matrix(*qi) for qi in q])
-        title = f"{self.scenario.name}  t = {self.sim.t:.2f} s"
+        title = f"{self.scenario.name}  t = {self.sim.t[0]:.2f} s"
         return self._renderer.draw(p, rot, self.scenario.edges, self._last_margins,
                                    self.scenario.radius, title)  # fmt: skip
 

@@ -141,7 +141,7 @@ class ObservationLayout:
 @njit(cache=True)
 def build_observations(
     x: np.ndarray,
-    t: float,
+    t: np.ndarray,
     edges: np.ndarray,
     edge_f: np.ndarray,
     ptr: np.ndarray,
@@ -154,7 +154,7 @@ def build_observations(
 ) -> None:
     """Fill ``out`` (B, N, size) with every agent's local observation at state ``x``.
 
-    x : (B, N, NX); edge arrays as in ``closed_loop.run_closed_loop``.
+    x : (B, N, NX); t : (B,) [s]; edge arrays as in ``closed_loop.run_closed_loop``.
     """
     nb, n = x.shape[0], x.shape[1]
     m = edges.shape[0]
@@ -164,11 +164,12 @@ def build_observations(
     e_q = np.empty((m, 3))
     rho_p = np.empty(m)
     rho_q = np.empty(m)
-    for k in range(m):
-        rho_p[k] = rho_p_normalized(t, edge_f[k, 3], edge_f[k, 1], edge_f[k, 2], edge_f[k, 4])
-        rho_q[k] = rho_exp(t, edge_f[k, 5], edge_f[k, 6], edge_f[k, 7])
     for b in range(nb):
         xb = x[b]
+        tb = t[b]
+        for k in range(m):
+            rho_p[k] = rho_p_normalized(tb, edge_f[k, 3], edge_f[k, 1], edge_f[k, 2], edge_f[k, 4])
+            rho_q[k] = rho_exp(tb, edge_f[k, 5], edge_f[k, 6], edge_f[k, 7])
         for i in range(n):
             euler[i, 0], euler[i, 1], euler[i, 2] = euler_from_quat(
                 xb[i, 3], xb[i, 4], xb[i, 5], xb[i, 6]
@@ -197,7 +198,7 @@ def build_observations(
             o[12] = 2.0 * (qx * qy - qw * qz)
             o[13] = 1.0 - 2.0 * (qx * qx + qz * qz)
             o[14] = 2.0 * (qy * qz + qw * qx)
-            o[15] = t
+            o[15] = tb
             if observe_position:
                 for j in range(3):
                     o[16 + j] = xb[i, j]

@@ -204,8 +204,9 @@ class PPCPolicy(_ObsPolicy):
             self._rows_idx = idx.copy()
         out = np.empty((rows.shape[0], 6))
         s = self.scenario
-        ppc_actions_from_obs(rows, self.layout.own_size, self.layout.n_slots, idx, self.agent_f,
-                             self._rho_v0, s.rho_v0_gain, s.rho_v0_offset, self.scale, out)  # fmt: skip
+        lay = self.layout
+        ppc_actions_from_obs(rows, lay.own_size, lay.n_slots, idx, self.agent_f, self._rho_v0,
+                             s.rho_v0_gain, s.rho_v0_offset, self.scale, out)  # fmt: skip
         return out
 
     def reset(self) -> None:

@@ -57,7 +57,12 @@ class TeamSimulator:
         )
         self._scratch = make_scratch(scenario.n_agents, scenario.n_edges, g.max_degree)
         self.x = np.zeros((self.batch, scenario.n_agents, NX))
-        self.t = 0.0
+        self.periods = np.zeros(self.batch, dtype=np.int64)
+
+    @property
+    def t(self) -> np.ndarray:
+        """Time of each copy since its episode started, (B,) [s]."""
+        return self.periods * (self.scenario.substeps * self.scenario.dt)
 
     # ------------------------------------------------------------------ episode
     def reset(
@@ -89,7 +94,7 @@ class TeamSimulator:
         self.team = TeamParameters.sample(scn, rng, self.batch)
         self.gust = self.team.initial_gust(rng) if self.gust_on else np.zeros(x.shape[:2] + (6,))
         self.x = x
-        self.t = 0.0
+        self.periods[:] = 0
         self.rho_v0 = self.ppc_rho_v0(x, 0.0)
         self.stats = cl.new_stats(self.batch)
         self.min_mp = np.full((self.batch, scn.n_edges), np.inf)
@@ -146,7 +151,7 @@ class TeamSimulator:
             not self._tracked_initial,
         )  # fmt: skip
         self._tracked_initial = True
-        self.t += scn.substeps * scn.dt
+        self.periods += 1
 
     def draw_noise(self, rng: np.random.Generator, n_periods: int) -> np.ndarray:
         """Gust noise for ``n_periods`` periods, (P, B, N, 6) (empty when gusts are off)."""
@@ -198,5 +203,5 @@ class TeamSimulator:
             not self._tracked_initial,
         )  # fmt: skip
         self._tracked_initial = True
-        self.t += n_periods * scn.substeps * scn.dt
+        self.periods += n_periods
         return rec_x, rec_u
