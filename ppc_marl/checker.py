@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import closed_loop as cl
-from .scenario import Scenario, load_scenario
+from .scenario import InitialState, Scenario, load_scenario
 from .simulator import TeamSimulator
 
 __all__ = ["check_scenario"]
@@ -190,25 +190,32 @@ def check_env(env, *, seed: int = 0, num_cycles: int = 200, render: bool = True)
     scn = base.scenario
     nonlocal_pairs = [(i, j) for i in range(scn.n_agents) for j in range(scn.n_agents)
                       if j != i and j not in scn.graph.neighbours(i)]  # fmt: skip
-    if nonlocal_pairs:
-        i, j = nonlocal_pairs[0]
-        e1 = fresh(render_mode=None)
-        o1, _ = e1.reset(seed=seed)
-        st = e1.sim.initial_states[0]
-        v = st.v.copy()
-        w = st.omega.copy()
-        v[j] += 0.05
-        w[j] -= 0.05
+    # every non-neighbour j of every agent i (capped), perturbing all of j's state
+    rng = np.random.default_rng(seed + 7)
+    if len(nonlocal_pairs) > 24:
+        pick = rng.choice(len(nonlocal_pairs), 24, replace=False)
+        nonlocal_pairs = [nonlocal_pairs[k] for k in sorted(pick)]
+    e1 = fresh(render_mode=None)
+    o1, _ = e1.reset(seed=seed)
+    u1 = PPCPolicy(e1).act(o1)
+    st = e1.sim.initial_states[0]
+    for i, j in nonlocal_pairs:
+        fields = {k: np.array(getattr(st, k)) for k in ("p", "q", "v", "omega")}
+        for key, size in (("p", 1e-3), ("q", 1e-3), ("v", 0.05), ("omega", 0.05)):
+            fields[key][j] += size * rng.choice([-1.0, 1.0], 3)
+        try:
+            scn.check_initial_state(InitialState(**fields))
+        except ValueError:
+            continue  # that perturbation would make the start invalid; skip the pair
         e2 = fresh(render_mode=None)
-        o2, _ = e2.reset(seed=seed, options={"initial_state": {"v": v, "omega": w}})
+        o2, _ = e2.reset(seed=seed, options={"initial_state": fields})
         ai, aj = f"agent_{i}", f"agent_{j}"
         if np.array_equal(o1[aj], o2[aj]):
             _fail("locality", f"perturbing {aj} did not change its own observation")
         if not np.array_equal(o1[ai], o2[ai]):
             _fail("locality", f"{ai}'s observation depends on non-neighbour {aj}")
-        u1 = PPCPolicy(e1).act(o1)[ai]
-        u2 = PPCPolicy(e2).act(o2)[ai]
-        if not np.array_equal(u1, u2):
+        if not np.array_equal(u1[ai], PPCPolicy(e2).act(o2)[ai]):
             _fail("locality", f"{ai}'s PPC action depends on non-neighbour {aj}")
-        summary["locality"] = f"{ai} unaffected by {aj}"
+    if nonlocal_pairs:
+        summary["locality"] = f"{len(nonlocal_pairs)} (agent, non-neighbour) pairs checked"
     return summary

@@ -4,6 +4,7 @@ joint view. Thin adapters over the simulator (physics) and the task (reward, cos
 
 from __future__ import annotations
 
+import copy
 import warnings
 from collections.abc import Mapping
 
@@ -206,9 +207,10 @@ class FormationParallelEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ episode
     def reset(self, seed: int | None = None, options: dict | None = None):
-        if seed is not None:
-            self._rng = np.random.default_rng(seed)
-        initial = self._initial_from_options(options)
+        # transactional: nothing changes (the generator included) if the options are rejected
+        rng = np.random.default_rng(seed) if seed is not None else copy.deepcopy(self._rng)
+        initial = self._initial_from_options(options, rng)
+        self._rng = rng
         self.sim.reset(self._rng, initial)
         self.cycles = 0
         self.agents = list(self.possible_agents)
@@ -218,7 +220,7 @@ class FormationParallelEnv(ParallelEnv):
         infos = {a: {"t": 0.0} for a in self.agents}
         return obs, infos
 
-    def _initial_from_options(self, options: dict | None) -> InitialState | None:
+    def _initial_from_options(self, options: dict | None, rng) -> InitialState | None:
         if not options:
             return None
         if not isinstance(options, Mapping):
@@ -235,7 +237,7 @@ class FormationParallelEnv(ParallelEnv):
         if bad:
             raise ValueError(f"initial_state: unknown field(s) {bad}; valid: p, q, v, omega")
         # draw the scenario's own state first so the generator advances identically
-        base = self.scenario.sample_initial_state(self._rng)
+        base = self.scenario.sample_initial_state(rng)
         fields = {k: np.array(getattr(base, k), dtype=float) for k in ("p", "q", "v", "omega")}
         n = self.scenario.n_agents
         for key, val in given.items():

@@ -142,3 +142,81 @@ def paper_figures(roll, out_dir) -> list[Path]:
         plt.close(fig)
         made.append(path)
     return made
+
+
+def evaluation_figures(summary: dict, records: dict, map_rows: list, scenario, out_dir) -> list:
+    """Figures of ``ppc-marl evaluate``: each policy's normalized errors against their
+    envelopes (first seed), satisfaction bars and the guarantee map."""
+    out = Path(out_dir)
+    made = []
+    keys = list(records)
+    if keys:
+        fig, axes = plt.subplots(len(keys), 2, figsize=(10, 2.2 * len(keys) + 0.6),
+                                 squeeze=False, sharex=True)  # fmt: skip
+        for r, key in enumerate(keys):
+            rec = records[key]
+            ax_p, ax_q = axes[r]
+            if rec is None or len(rec["t"]) == 0:
+                continue
+            for k in range(rec["xi_p"].shape[1]):
+                ax_p.plot(rec["t"], rec["xi_p"][:, k], lw=1.1, label=f"edge {k}")
+            ax_p.axhline(scenario.c_con[0], color="r", ls="--", lw=0.9)
+            ax_p.axhline(-scenario.c_col[0], color="k", ls="--", lw=0.9)
+            ax_p.set_ylabel(r"$\xi_p$")
+            ax_p.set_title(f"{key[1]} ({key[0]}): distance", fontsize=9, loc="left")
+            for k in range(rec["xi_q"].shape[1]):
+                ax_q.plot(rec["t"], np.abs(rec["xi_q"][:, k]).max(axis=1), lw=1.1)
+            ax_q.axhline(1.0, color="r", ls="--", lw=0.9)
+            ax_q.set_ylabel(r"max$_n |\xi_q|$")
+            ax_q.set_title("orientation", fontsize=9, loc="left")
+            for a in (ax_p, ax_q):
+                a.grid(alpha=0.3)
+        axes[0, 0].legend(fontsize=7, ncol=3)
+        axes[-1, 0].set_xlabel("t [s]")
+        axes[-1, 1].set_xlabel("t [s]")
+        fig.suptitle("Normalized errors against their envelopes (dashed), first seed")
+        fig.tight_layout()
+        made.append(out / "errors_vs_envelopes.png")
+        fig.savefig(made[-1], dpi=100)
+        plt.close(fig)
+    for scn_name, per in summary.items():
+        names = list(per)
+        fig, ax = plt.subplots(figsize=(1.4 * len(names) + 3, 3.4))
+        x = np.arange(len(names))
+        ax.bar(x - 0.2, [per[n]["envelopes_held"] for n in names], 0.4, label="every envelope held")
+        ax.bar(x + 0.2, [per[n]["final_in_band"] for n in names], 0.4, label="ends in the band")
+        ax.set_xticks(x, names, rotation=20, fontsize=8)
+        ax.set_ylim(0, 1.05)
+        ax.set_ylabel("fraction of episodes")
+        ax.set_title(f"{scn_name}: satisfaction")
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3, axis="y")
+        fig.tight_layout()
+        made.append(out / f"satisfaction_{scn_name}.png")
+        fig.savefig(made[-1], dpi=100)
+        plt.close(fig)
+    pols = list(dict.fromkeys(r["policy"] for r in map_rows))
+    if pols:
+        fig, axes = plt.subplots(1, len(pols), figsize=(3.6 * len(pols), 3.4), squeeze=False)
+        for ax, pol in zip(axes[0], pols, strict=True):
+            mine = [r for r in map_rows if r["policy"] == pol]
+            periods = sorted({r["control_period"] for r in mine})
+            scales = sorted({r["disturbance_scale"] for r in mine})
+            grid = np.array([[next(r["violation_rate"] for r in mine if r["control_period"] == t
+                                   and r["disturbance_scale"] == s) for s in scales]
+                             for t in periods])  # fmt: skip
+            im = ax.imshow(grid, vmin=0, vmax=1, cmap="RdYlGn_r", origin="lower", aspect="auto")
+            ax.set_xticks(range(len(scales)), [f"{s:g}" for s in scales])
+            ax.set_yticks(range(len(periods)), [f"{t * 1000:g}" for t in periods])
+            ax.set_xlabel("disturbance scale")
+            ax.set_ylabel("control period [ms]")
+            ax.set_title(pol, fontsize=9)
+            for i in range(len(periods)):
+                for j in range(len(scales)):
+                    ax.text(j, i, f"{grid[i, j]:.2f}", ha="center", va="center", fontsize=8)
+        fig.colorbar(im, ax=axes[0].tolist(), label="violation rate")
+        fig.suptitle("Guarantee map: fraction of episodes that left an envelope")
+        made.append(out / "guarantee_map.png")
+        fig.savefig(made[-1], dpi=100)
+        plt.close(fig)
+    return made

@@ -104,6 +104,38 @@ class TeamSimulator:
         self.max_d2 = np.full((self.batch, scn.n_edges), -np.inf)
         self._tracked_initial = False
 
+    def reset_copies(self, copies, rngs) -> None:
+        """Start a new episode in each copy ``b`` of ``copies``, drawing from ``rngs[b]``.
+
+        The other copies are untouched. Each copy draws in the same order as
+        :meth:`reset` does for a single team (initial state, team parameters, gust), so
+        copy ``b`` seeded with ``s`` starts exactly as a one-copy simulator reset with
+        ``default_rng(s)``.
+        """
+        scn = self.scenario
+        if not hasattr(self, "team"):
+            raise RuntimeError("reset() must be called once before reset_copies()")
+        for b in copies:
+            rng = rngs[b]
+            init = scn.sample_initial_state(rng)
+            self.x[b] = pack_state(init.p, init.q, init.v, init.omega)[0]
+            team = TeamParameters.sample(scn, rng, 1)
+            self.team.params[b] = team.params[0]
+            self.team.gust_sigma[b] = team.gust_sigma[0]
+            self.gust[b] = team.initial_gust(rng)[0] if self.gust_on else 0.0
+            self.initial_states[b] = init
+        idx = np.asarray(list(copies), dtype=np.int64)
+        if len(idx) == 0:
+            return
+        self.periods[idx] = 0
+        self.rho_v0[idx] = self.ppc_rho_v0(self.x[idx], 0.0)
+        self.stats[idx] = cl.new_stats(len(idx))
+        self.min_mp[idx] = np.inf
+        self.min_mq[idx] = np.inf
+        self.min_mv[idx] = np.inf
+        self.min_d2[idx] = np.inf
+        self.max_d2[idx] = -np.inf
+
     def ppc_desired_velocity(self, x: np.ndarray, t: float) -> np.ndarray:
         """PPC's ``v_des`` (B, N, 6) at state ``x`` (B, N, NX) and time ``t``."""
         out = np.zeros(x.shape[:2] + (6,))

@@ -128,6 +128,15 @@ class StepOutcome:
     reason: str | None
 
 
+@njit(cache=True)
+def _score_batch(e_p, e_q, actions, min_mp, min_mq, min_d2, max_d2, d_col2, d_con2, rho_p_inf,
+                 rho_q_inf, ptr, edg, w, team, terms, costs, flags, viol_count):  # fmt: skip
+    for b in range(e_p.shape[0]):
+        _score(e_p[b], e_q[b], actions[b], min_mp[b], min_mq[b], min_d2[b], max_d2[b], d_col2,
+               d_con2, rho_p_inf, rho_q_inf, ptr, edg, w, team, terms[b], costs[b], flags[b],
+               viol_count[b])  # fmt: skip
+
+
 class FormationTask:
     """Rewards, costs and termination of a scenario's formation task.
 
@@ -192,6 +201,40 @@ class FormationTask:
             reason = "envelope"
         return StepOutcome(rewards, terms, costs, violated, collided, disconnected, viol_count,
                            reason is not None, reason)  # fmt: skip
+
+    def evaluate_batch(self, e_p, e_q, actions, min_mp, min_mq, min_d2, max_d2, singular,
+                       diverged):  # fmt: skip
+        """:meth:`evaluate` for B copies at once (arrays gain a leading B axis).
+
+        Returns ``(rewards (B, N), terms (B, 6, N), costs (B, N), flags (B, M, 3),
+        terminated (B,), reasons)`` with ``reasons`` a list of str or None.
+        """
+        s = self.scenario
+        nb = e_p.shape[0]
+        terms = np.zeros((nb, 6, s.n_agents))
+        costs = np.zeros((nb, s.n_agents))
+        flags = np.zeros((nb, s.n_edges, 3))
+        viol = np.zeros((nb, s.n_agents))
+        _score_batch(e_p, e_q, actions, min_mp, min_mq, min_d2, max_d2, self._d_col2,
+                     self._d_con2, s.rho_p_inf, s.rho_q_inf, self._ptr, self._edg, self._w,
+                     self.team_reward, terms, costs, flags, viol)  # fmt: skip
+        rewards = terms.sum(axis=1)
+        on = self.terminate_on
+        conds = [("diverged", np.asarray(diverged, bool))]
+        conds.append(("collision", flags[:, :, 1].any(axis=1) if "collision" in on else None))
+        conds.append(("connectivity", flags[:, :, 2].any(axis=1) if "connectivity" in on else None))
+        conds.append(("singularity", np.asarray(singular, bool) if "singularity" in on else None))
+        conds.append(("envelope", flags[:, :, 0].any(axis=1) if "envelope" in on else None))
+        terminated = np.zeros(nb, bool)
+        reasons: list = [None] * nb
+        for name, cond in conds:
+            if cond is None:
+                continue
+            new = cond & ~terminated
+            for b in np.flatnonzero(new):
+                reasons[b] = name
+            terminated |= cond
+        return rewards, terms, costs, flags, terminated, reasons
 
     @property
     def term_names(self) -> tuple[str, ...]:

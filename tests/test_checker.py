@@ -1,0 +1,211 @@
+"""check_env on every shipped scenario and on envs that break one contract each;
+check_scenario and ``ppc-marl check`` on scenario files.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import ppc_marl
+from ppc_marl.checker import EnvCheckError, check_scenario
+from ppc_marl.cli import main as cli_main
+from ppc_marl.env import FormationParallelEnv
+
+# check_env runs full episodes of max_cycles steps; the constructor's max_cycles (kept by
+# env.fresh_copy) shortens the long ones: paper_n4 has 10,000 periods, random_n100 has
+# 100 agents
+BUDGET = {"paper_n4": 1000, "random_n100": 100}
+
+
+@pytest.mark.parametrize("name", ppc_marl.scenario_names())
+def test_check_env_passes_on_every_shipped_scenario(name):
+    kwargs = {"max_cycles": BUDGET[name]} if name in BUDGET else {}
+    env = ppc_marl.parallel_env(name, **kwargs)
+    summary = ppc_marl.check_env(env, num_cycles=20)
+    assert summary["scenario"] == name
+    assert summary["steps_checked"] == env.max_cycles
+    assert "locality" in summary  # every shipped tree has a non-neighbour pair
+
+
+def test_check_env_accepts_only_ppc_marl_envs():
+    with pytest.raises(TypeError, match="FormationParallelEnv"):
+        ppc_marl.check_env(object())
+
+
+def test_check_env_sees_through_the_aec_form():
+    aec = ppc_marl.env("star_n5", max_cycles=60)
+    assert ppc_marl.check_env(aec, num_cycles=10, render=False)["scenario"] == "star_n5"
+
+
+# ---------------------------------------------------------------------------- breaches
+class NumpyFloatReward(FormationParallelEnv):
+    def step(self, actions):
+        obs, rew, term, trunc, infos = super().step(actions)
+        return obs, {a: np.float64(r) for a, r in rew.items()}, term, trunc, infos
+
+
+class IntegerCost(FormationParallelEnv):
+    def step(self, actions):
+        obs, rew, term, trunc, infos = super().step(actions)
+        for info in infos.values():
+            info["cost"] = int(info["cost"])
+        return obs, rew, term, trunc, infos
+
+
+class TermsDoNotSum(FormationParallelEnv):
+    def step(self, actions):
+        obs, rew, term, trunc, infos = super().step(actions)
+        for info in infos.values():
+            info["reward_terms"]["band"] += 0.25
+        return obs, rew, term, trunc, infos
+
+
+def _leak(env, obs, what: slice):
+    # chain 0-1-2-3: agent_2 is no neighbour of agent_0; agent_0's second slot is padding
+    o = obs["agent_0"].copy()
+    o[env.layout.slot(1, "rel_p")] = env.sim.x[0, 2, what]
+    return {**obs, "agent_0": o}
+
+
+class LeaksNonNeighbourVelocity(FormationParallelEnv):
+    def _observe(self):
+        return _leak(self, super()._observe(), slice(7, 10))
+
+
+class LeaksNonNeighbourPosition(FormationParallelEnv):
+    def _observe(self):
+        return _leak(self, super()._observe(), slice(0, 3))
+
+
+class IgnoresTheSeed(FormationParallelEnv):
+    _global = np.random.default_rng()
+
+    def reset(self, seed=None, options=None):
+        return super().reset(seed=int(self._global.integers(1 << 31)), options=options)
+
+
+class NaNLater(FormationParallelEnv):
+    def _observe(self):
+        obs = super()._observe()
+        if self.cycles >= 150:  # past PettingZoo's short API tests
+            obs = {a: np.full_like(o, np.nan) for a, o in obs.items()}
+        return obs
+
+
+class InfEarly(FormationParallelEnv):
+    def _observe(self):
+        obs = super()._observe()
+        if self.cycles >= 2:  # inf is inside Box(-inf, inf): only the finite check sees it
+            obs = {a: np.where(np.arange(o.size) == 0, np.inf, o).astype(o.dtype)
+                   for a, o in obs.items()}  # fmt: skip
+        return obs
+
+
+class NaNEarly(FormationParallelEnv):
+    def _observe(self):
+        obs = super()._observe()
+        if self.cycles >= 2:
+            obs = {a: np.full_like(o, np.nan) for a, o in obs.items()}
+        return obs
+
+
+class NumpyBoolTermination(FormationParallelEnv):
+    def step(self, actions):
+        obs, rew, term, trunc, infos = super().step(actions)
+        return obs, rew, {a: np.bool_(t) for a, t in term.items()}, trunc, infos
+
+
+BREACHES = [
+    (NumpyFloatReward, r"check_env \[types\].*reward is float64"),
+    (IntegerCost, r"check_env \[types\].*cost is int"),
+    (TermsDoNotSum, r"check_env \[reward\].*terms sum to"),
+    (LeaksNonNeighbourVelocity, r"check_env \[locality\].*agent_0.*agent_2"),
+    (LeaksNonNeighbourPosition, r"check_env \[locality\].*agent_0.*agent_2"),
+    (IgnoresTheSeed, r"check_env \[seed\]"),
+    (NaNLater, r"check_env \[finite\].*step 150"),
+    (InfEarly, r"check_env \[finite\].*step 2"),
+    # PettingZoo's parallel_api_test sees NaN first (outside the Box)
+    (NaNEarly, r"[Oo]bservation"),
+    # and PettingZoo's api_test a numpy bool
+    (NumpyBoolTermination, r"terminated"),
+]
+
+
+@pytest.mark.parametrize("cls, match", BREACHES, ids=[c.__name__ for c, _ in BREACHES])
+def test_check_env_catches_breaches(cls, match):
+    env = cls("default")
+    assert type(env.fresh_copy()) is cls
+    with pytest.raises(AssertionError, match=match):  # EnvCheckError is an AssertionError
+        ppc_marl.check_env(env, num_cycles=20, render=False)
+
+
+def test_breaches_raise_env_check_error():
+    assert issubclass(EnvCheckError, AssertionError)
+    with pytest.raises(EnvCheckError):
+        ppc_marl.check_env(TermsDoNotSum("default"), num_cycles=20, render=False)
+
+
+# ---------------------------------------------------------------------------- scenarios
+GOOD = """
+extends = "default"
+name = "mine"
+n_agents = 3
+
+[simulation]
+duration = 4.0
+"""
+
+# the distance envelope shrinks to +-0.05 m^2 within a fraction of a second: no
+# controller acting every 20 ms on a team starting up to 0.5 m off can follow
+IMPOSSIBLE = """
+extends = "default"
+name = "too_fast"
+
+[envelope]
+rho_p_inf = 0.05
+l_p = 20.0
+
+[simulation]
+duration = 2.0
+"""
+
+INVALID = """
+extends = "default"
+name = "typo"
+
+[envelope]
+rho_p_infinity = 1.0
+"""
+
+
+@pytest.fixture
+def toml_files(tmp_path):
+    out = {}
+    for key, text in (("good", GOOD), ("impossible", IMPOSSIBLE), ("invalid", INVALID)):
+        path = tmp_path / f"{key}.toml"
+        path.write_text(text)
+        out[key] = str(path)
+    return out
+
+
+def test_check_scenario_on_toml_files(toml_files):
+    report = check_scenario(toml_files["good"], episodes=3, seed=0)
+    assert "N=3" in report and "held every envelope" in report
+    with pytest.raises(ValueError, match=r"episode \d+.*distance envelope"):
+        check_scenario(toml_files["impossible"], episodes=2, seed=0)
+    with pytest.raises(ValueError, match="rho_p_infinity"):
+        check_scenario(toml_files["invalid"])
+    with pytest.raises(ValueError, match="episodes"):
+        check_scenario(toml_files["good"], episodes=0)
+
+
+def test_cli_check_exit_codes(toml_files, capsys):
+    assert cli_main(["check", toml_files["good"]]) == 0
+    assert "ok" in capsys.readouterr().out
+    assert cli_main(["check", toml_files["impossible"]]) == 1
+    out = capsys.readouterr().out
+    assert "FAIL" in out and "envelope" in out
+    assert cli_main(["check", toml_files["invalid"]]) == 1
+    # one failure among several fails the command
+    assert cli_main(["check", toml_files["good"], toml_files["impossible"]]) == 1
