@@ -25,6 +25,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "FormationJointEnv",
+    "SharedPolicyVecEnv",
     "FormationParallelEnv",
     "GradientPolicy",
     "ObservationLayout",
@@ -44,3 +45,12 @@ __all__ = [
     "scenario_names",
     "simulate",
 ]
+
+
+def __getattr__(name: str):
+    # SharedPolicyVecEnv needs stable-baselines3 (the "rl" extra): imported on first use
+    if name == "SharedPolicyVecEnv":
+        from .vec_env import SharedPolicyVecEnv
+
+        return SharedPolicyVecEnv
+    raise AttributeError(f"module 'ppc_marl' has no attribute {name!r}")

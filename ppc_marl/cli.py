@@ -1,4 +1,5 @@
-"""The ``ppc-marl`` command: ``paper``, ``simulate``, ``check``, ``bench``, ``scenarios``."""
+"""The ``ppc-marl`` command: ``evaluate``, ``paper``, ``train``, ``simulate``, ``check``,
+``bench``, ``scenarios``."""
 
 from __future__ import annotations
 
@@ -80,18 +81,58 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_check(args) -> int:
-    from .checker import check_scenario
+    import contextlib
+    import io
+
+    from .checker import check_env, check_scenario
+    from .env import parallel_env
+    from .scenario import load_scenario
 
     ok = True
     for target in args.targets:
         try:
             report = check_scenario(target, episodes=args.episodes, seed=args.seed)
-        except (ValueError, TypeError, FileNotFoundError) as exc:
+            print(f"ok   {target}: scenario: {report}")
+            if args.skip_env:
+                continue
+            cycles = min(load_scenario(target).n_steps, args.env_cycles)
+            with contextlib.redirect_stdout(io.StringIO()):  # PettingZoo prints as it goes
+                summary = check_env(parallel_env(target, max_cycles=cycles), seed=args.seed)
+            print(f"ok   {target}: env: {summary}")
+        except (ValueError, TypeError, FileNotFoundError, AssertionError) as exc:
             print(f"FAIL {target}: {exc}")
             ok = False
-            continue
-        print(f"ok   {target}: {report}")
     return 0 if ok else 1
+
+
+def cmd_evaluate(args) -> int:
+    from .evaluation import run_evaluation
+
+    t0 = time.perf_counter()
+    res = run_evaluation(
+        out=args.out, scenarios=tuple(args.scenarios), policies=args.policies or None,
+        episodes=args.episodes, seed=args.seed, periods=tuple(args.periods),
+        scales=tuple(args.scales), map_episodes=args.map_episodes, workers=args.workers,
+        models_root=args.models, plots=not args.no_plots,
+    )  # fmt: skip
+    print((Path(args.out) / "summary.md").read_text())
+    print(f"wrote {args.out}/: episodes.csv, summary.json, summary.md, guarantee_map.csv, "
+          f"figures ({time.perf_counter() - t0:.0f} s)")  # fmt: skip
+    return 0 if res["summary"] else 1
+
+
+def cmd_train(args) -> int:
+    from .training import main as train_main
+
+    rest = [args.algo, "--scenario", args.scenario, "--seed", str(args.seed), "--runs", args.runs,
+            "--configs", args.configs]  # fmt: skip
+    if args.name:
+        rest += ["--name", args.name]
+    if args.timesteps:
+        rest += ["--timesteps", str(args.timesteps)]
+    if args.resume:
+        rest += ["--resume", args.resume]
+    return train_main(rest)
 
 
 def cmd_scenarios(args) -> int:
@@ -132,11 +173,60 @@ def main(argv: list[str] | None = None) -> int:
     ss.add_argument("--figures", action="store_true", help="with --out: also the figures")
     ss.set_defaults(func=cmd_simulate)
 
-    sc = sub.add_parser("check", help="validate scenarios and run PPC on them")
+    sc = sub.add_parser("check", help="validate scenarios, run PPC on them and check the env")
     sc.add_argument("targets", nargs="+", help="scenario names or .toml paths")
     sc.add_argument("--episodes", type=int, default=5)
     sc.add_argument("--seed", type=int, default=0)
+    sc.add_argument(
+        "--env-cycles",
+        type=int,
+        default=1000,
+        help="episode length for the env checks (the scenario's, capped)",
+    )
+    sc.add_argument("--skip-env", action="store_true", help="only the scenario checks")
     sc.set_defaults(func=cmd_check)
+
+    se = sub.add_parser("evaluate", help="judge policies against PPC's envelope guarantees")
+    se.add_argument("--out", default="results/evaluate")
+    se.add_argument("--scenarios", nargs="+", default=["default"])
+    se.add_argument(
+        "--policies",
+        nargs="*",
+        default=None,
+        help="ppc, gradient, zero and/or model folders (default: all shipped)",
+    )
+    se.add_argument("--models", default="baselines/models", help="folder of shipped models")
+    se.add_argument("--episodes", type=int, default=100)
+    se.add_argument("--seed", type=int, default=0)
+    se.add_argument(
+        "--periods",
+        type=float,
+        nargs="+",
+        default=[0.01, 0.02, 0.04, 0.06, 0.08],
+        help="guarantee map: control periods [s]",
+    )
+    se.add_argument(
+        "--scales",
+        type=float,
+        nargs="+",
+        default=[0.0, 1.0, 2.0, 4.0, 8.0],
+        help="guarantee map: disturbance scales",
+    )
+    se.add_argument("--map-episodes", type=int, default=20)
+    se.add_argument("--workers", type=int, default=2)
+    se.add_argument("--no-plots", action="store_true")
+    se.set_defaults(func=cmd_evaluate)
+
+    st = sub.add_parser("train", help="train a stable-baselines3 baseline")
+    st.add_argument("algo", choices=["ppo", "residual_ppo", "sac"])
+    st.add_argument("--scenario", default="default")
+    st.add_argument("--name", default=None)
+    st.add_argument("--seed", type=int, default=0)
+    st.add_argument("--timesteps", type=int, default=None)
+    st.add_argument("--runs", default="runs")
+    st.add_argument("--configs", default="baselines/configs")
+    st.add_argument("--resume", default=None)
+    st.set_defaults(func=cmd_train)
 
     sl = sub.add_parser("scenarios", help="list the shipped scenarios")
     sl.set_defaults(func=cmd_scenarios)

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from .controllers.gradient import gradient_team
 from .controllers.ppc import ppc_team, saturate, team_desired_velocity, team_errors
@@ -113,6 +113,7 @@ def _track(
     max_d2,
     stats_b,
     dummy,
+    track_v,
 ):
     """Envelope bookkeeping at the end of a physics step (or at t0)."""
     team_errors(xb, edges, edge_f, euler, e_p, e_q)
@@ -141,18 +142,20 @@ def _track(
             coll = True
         if d2 >= d_con2[k]:
             conn = True
-    team_desired_velocity(xb, t, edges, edge_f, ptr, nbr, edg, sgn, scratch, vdes, dummy)
     vviol = False
     sing = False
+    if track_v:  # PPC's velocity envelope (its design), not needed by an env step
+        team_desired_velocity(xb, t, edges, edge_f, ptr, nbr, edg, sgn, scratch, vdes, dummy)
     for i in range(xb.shape[0]):
-        for c in range(6):
-            vc = xb[i, 7 + c] if c < 3 else xb[i, 10 + c - 3]
-            rv = rho_exp(t, rho_v0b[i, c], agent_f[i, 2 + c], agent_f[i, 1])
-            mv = margin_sym((vc - vdes[i, c]) / rv)
-            if mv < min_mv[i]:
-                min_mv[i] = mv
-            if mv <= 0.0:
-                vviol = True
+        if track_v:
+            for c in range(6):
+                vc = xb[i, 7 + c] if c < 3 else xb[i, 10 + c - 3]
+                rv = rho_exp(t, rho_v0b[i, c], agent_f[i, 2 + c], agent_f[i, 1])
+                mv = margin_sym((vc - vdes[i, c]) / rv)
+                if mv < min_mv[i]:
+                    min_mv[i] = mv
+                if mv <= 0.0:
+                    vviol = True
         if abs(euler[i, 1]) >= theta_max:
             sing = True
     if viol:
@@ -222,6 +225,7 @@ def run_closed_loop(
     min_d2,
     max_d2,
     track_initial,
+    track_velocity,
 ):
     """Advance B copies by ``n_periods`` control periods (in place).
 
@@ -291,6 +295,7 @@ def run_closed_loop(
                 max_d2[b],
                 sb,
                 dummy,
+                track_velocity,
             )
         alive = True
         for p in range(n_periods):
@@ -500,6 +505,7 @@ def run_closed_loop(
                     max_d2[b],
                     sb,
                     dummy,
+                    track_velocity,
                 )
             if alive and gust_decay >= 0.0:
                 gust_update(gust[b], gust_sigma[b], gust_decay, noise[p, b], gust_clip)
@@ -553,3 +559,39 @@ def desired_velocity_batch(x, t, edges, edge_f, ptr, nbr, edg, sgn):
             x[r], t[r], edges, edge_f, ptr, nbr, edg, sgn, scratch, out[r], counters
         )
     return out
+
+
+#: Batches at least this large run on every core (:func:`run_closed_loop_parallel`).
+PARALLEL_MIN_BATCH = 16
+
+
+@njit(cache=True, parallel=True)
+def run_closed_loop_parallel(
+    x, t0, n_periods, substeps, dt, mode, ctrl, edges, edge_f, ptr, nbr, edg, sgn, agent_f,
+    rho_v0, gains, u_max, u_ext, par, gust, gust_sigma, gust_decay, gust_clip, noise, gravity,
+    d_col2, d_con2, theta_max, rec_every, rec_x, rec_u, stats, min_mp, min_mq, min_mv, min_d2,
+    max_d2, track_initial, track_velocity,
+):  # fmt: skip
+    """:func:`run_closed_loop` with the copies spread over the cores (same results: each
+    copy is advanced by the serial kernel on its own slice of every batched array)."""
+    per_copy_u = u_ext.shape[1] == x.shape[0]
+    per_copy_noise = noise.shape[1] == x.shape[0]
+    per_copy_rec = rec_x.shape[0] > 0
+    for b in prange(x.shape[0]):
+        ue = u_ext[:, b : b + 1] if per_copy_u else u_ext
+        nz = noise[:, b : b + 1] if per_copy_noise else noise
+        rx = rec_x[:, b : b + 1] if per_copy_rec else rec_x
+        ru = rec_u[:, b : b + 1] if per_copy_rec else rec_u
+        run_closed_loop(
+            x[b : b + 1], t0[b : b + 1], n_periods, substeps, dt, mode, ctrl, edges, edge_f, ptr,
+            nbr, edg, sgn, agent_f, rho_v0[b : b + 1], gains, u_max, ue, par[b : b + 1],
+            gust[b : b + 1], gust_sigma[b : b + 1], gust_decay, gust_clip, nz, gravity, d_col2,
+            d_con2, theta_max, rec_every, rx, ru, stats[b : b + 1], min_mp[b : b + 1],
+            min_mq[b : b + 1], min_mv[b : b + 1], min_d2[b : b + 1], max_d2[b : b + 1],
+            track_initial, track_velocity,
+        )  # fmt: skip
+
+
+def closed_loop_kernel(batch: int):
+    """The serial kernel for small batches, the multi-core one for large."""
+    return run_closed_loop_parallel if batch >= PARALLEL_MIN_BATCH else run_closed_loop

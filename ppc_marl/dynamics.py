@@ -79,20 +79,17 @@ class TeamParameters:
 
     @classmethod
     def sample(cls, scenario, rng: np.random.Generator, batch: int = 1) -> TeamParameters:
-        """Draw B copies from the scenario's ranges with ``rng`` (uniform in each range)."""
-        n = scenario.n_agents
-        shape = (batch, n)
-        par = np.empty((batch, n, NP))
-        par[..., 0] = rng.uniform(*scenario.mass, shape)
-        par[..., 1:4] = rng.uniform(*scenario.inertia, (batch, n, 3))
-        par[..., 4] = rng.uniform(*scenario.sinusoid_amplitude, shape)
-        par[..., 5] = rng.uniform(*scenario.sinusoid_frequency, shape)
-        par[..., 6] = rng.uniform(*scenario.sinusoid_a1, shape)
-        par[..., 7] = rng.uniform(*scenario.sinusoid_a2, shape)
-        mag = rng.uniform(*scenario.bias, (batch, n, 6))
-        par[..., 8:14] = mag * rng.choice([-1.0, 1.0], (batch, n, 6))
-        sigma = rng.uniform(*scenario.gust_sigma, shape)
-        return cls(par, sigma, scenario.gravity, scenario.gust_tau, scenario.gust_clip)
+        """Draw B copies from the scenario's ranges with ``rng`` (uniform in each range;
+        bias signs +-1 with equal odds)."""
+        from .sampling import sample_team
+
+        s = scenario
+        par, sigma = sample_team(
+            rng, batch, s.n_agents, *(np.asarray(r, dtype=float) for r in (
+                s.mass, s.inertia, s.sinusoid_amplitude, s.sinusoid_frequency, s.sinusoid_a1,
+                s.sinusoid_a2, s.bias, s.gust_sigma)),
+        )  # fmt: skip
+        return cls(par, sigma, s.gravity, s.gust_tau, s.gust_clip)
 
     def initial_gust(self, rng: np.random.Generator) -> np.ndarray:
         """A stationary draw of the gust, shape (B, N, 6), clipped."""
@@ -115,10 +112,15 @@ def pack_state(p, q, v, omega) -> np.ndarray:
     x[..., 0:3] = p
     x[..., 7:10] = v
     x[..., 10:13] = omega
-    for bi in range(b):
-        for i in range(n):
-            x[bi, i, 3:7] = quat_from_euler(q[bi, i, 0], q[bi, i, 1], q[bi, i, 2])
+    _quats_from_euler(np.ascontiguousarray(q), x)
     return x
+
+
+@njit(cache=True)
+def _quats_from_euler(q: np.ndarray, x: np.ndarray) -> None:
+    for bi in range(q.shape[0]):
+        for i in range(q.shape[1]):
+            x[bi, i, 3:7] = quat_from_euler(q[bi, i, 0], q[bi, i, 1], q[bi, i, 2])
 
 
 @njit(cache=True)

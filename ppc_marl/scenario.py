@@ -50,6 +50,7 @@ from typing import Any
 import numpy as np
 
 from .graph import Graph, check_tree, sensing_edges
+from .sampling import sample_formation
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -655,77 +656,19 @@ def _random_tree_edges(n: int, seed: int, max_degree: int) -> np.ndarray:
 
 
 def _sample_formation(scn: Scenario, rng: np.random.Generator) -> InitialState:
-    n = scn.n_agents
     ptr, nbr, edge, sign = scn.graph.csr
     lo, hi = scn.distance_range
-    theta_max = math.pi / 2 - scn.singularity_margin
-    for _attempt in range(200):
-        p = np.zeros((n, 3))
-        q = np.zeros((n, 3))
-        q[0] = rng.uniform(-scn.attitude_range, scn.attitude_range, 3)
-        placed = np.zeros(n, dtype=bool)
-        placed[0] = True
-        parent = np.full(n, -1)
-        order = [0]
-        ok = True
-        for i in order:
-            for idx in range(ptr[i], ptr[i + 1]):
-                j = int(nbr[idx])
-                if placed[j]:
-                    continue
-                k = int(edge[idx])
-                # grow outward (away from i's own parent) so large trees do not crowd
-                out = p[i] - p[parent[i]] if parent[i] >= 0 else np.zeros(3)
-                out /= max(np.linalg.norm(out), 1e-12)
-                for _try in range(100):
-                    u = out + rng.standard_normal(3)
-                    u /= np.linalg.norm(u)
-                    cand = p[i] + rng.uniform(lo, hi) * u
-                    gap = np.linalg.norm(p[placed] - cand, axis=1) - (
-                        scn.radius[placed] + scn.radius[j] + scn.clearance
-                    )
-                    if gap.min() > 0:
-                        break
-                else:
-                    ok = False
-                    break
-                p[j] = cand
-                parent[j] = i
-                # e_q = q_tail - q_head - q_des; draw the error, solve for the new agent
-                spread = scn.attitude_spread
-                e = rng.uniform(-spread, spread, 3)
-                # the pitch error is drawn so that |theta_j| <= attitude_range (no drift
-                # towards the singularity along deep trees)
-                tail = sign[idx] > 0  # i is the tail, j the head
-                th, qd, cap = q[i, 1], scn.q_des[k, 1], scn.attitude_range
-                if tail:
-                    lo_e, hi_e = th - qd - cap, th - qd + cap
-                else:
-                    lo_e, hi_e = -cap - th - qd, cap - th - qd
-                lo_e, hi_e = max(lo_e, -spread), min(hi_e, spread)
-                if lo_e > hi_e:
-                    ok = False
-                    break
-                e[1] = rng.uniform(lo_e, hi_e)
-                if tail:
-                    q[j] = q[i] - scn.q_des[k] - e
-                else:
-                    q[j] = q[i] + scn.q_des[k] + e
-                q[j] = _wrap_closed(q[j])
-                placed[j] = True
-                order.append(j)
-            if not ok:
-                break
-        if not ok or np.any(np.abs(q[:, 1]) >= theta_max):
-            continue
-        v = rng.uniform(-scn.speed_range, scn.speed_range, (n, 3))
-        w = rng.uniform(-scn.angular_speed_range, scn.angular_speed_range, (n, 3))
-        p -= p.mean(axis=0)
-        return InitialState(p, q, v, w)
-    raise ValueError(
-        f"scenario {scn.name!r}: could not sample a valid initial formation in 200 attempts "
-        "(widen distance_range, lower clearance, or reduce q_des pitch / attitude_range)"
-    )
+    ok, p, q, v, w = sample_formation(
+        rng, ptr, nbr, edge, sign, scn.radius, scn.clearance, lo, hi, scn.q_des,
+        scn.attitude_range, scn.attitude_spread, math.pi / 2 - scn.singularity_margin,
+        scn.speed_range, scn.angular_speed_range,
+    )  # fmt: skip
+    if not ok:
+        raise ValueError(
+            f"scenario {scn.name!r}: could not sample a valid initial formation in 200 attempts "
+            "(widen distance_range, lower clearance, or reduce q_des pitch / attitude_range)"
+        )
+    return InitialState(p, q, v, w)
 
 
 # ---------------------------------------------------------------------- loading

@@ -362,6 +362,6 @@ def _margins(sim, x, t, mp, mq, mv):
         x[0], t, sim.edges, sim.edge_f, sim.ptr, sim.nbr, sim.edg, sim.sgn, sim.agent_f,
         sim.rho_v0[0], np.zeros((n + m + 3 * kmax, 6)), np.zeros((n, 6)), np.zeros(m),
         np.zeros((m, 3)), np.zeros((n, 3)), sim.d_col2, sim.d_con2, sim.theta_max, mp[0], mq[0],
-        mv[0], np.full(m, np.inf), np.full(m, -np.inf), stats[0], np.zeros(3),
+        mv[0], np.full(m, np.inf), np.full(m, -np.inf), stats[0], np.zeros(3), True,
     )  # fmt: skip
     return stats

@@ -171,7 +171,7 @@ class TeamSimulator:
         scn = self.scenario
         if not hasattr(self, "_no_rec"):
             self._no_rec = (np.zeros((0, 1, 1, NX)), np.zeros((0, 1, 1, 6)))
-        cl.run_closed_loop(
+        cl.closed_loop_kernel(self.batch)(
             self.x, self.t, 1, scn.substeps, scn.dt, cl.ZOH, cl.EXTERNAL,
             self.edges, self.edge_f, self.ptr, self.nbr, self.edg, self.sgn, self.agent_f,
             self.rho_v0, self.gains, self.u_max, u.reshape((1,) + self.x.shape[:2] + (6,)),
@@ -180,7 +180,7 @@ class TeamSimulator:
             self.d_col2, self.d_con2, self.theta_max,
             0, self._no_rec[0], self._no_rec[1],
             self.stats, self.min_mp, self.min_mq, self.min_mv, self.min_d2, self.max_d2,
-            not self._tracked_initial,
+            not self._tracked_initial, False,
         )  # fmt: skip
         self._tracked_initial = True
         self.periods += 1
@@ -223,7 +223,7 @@ class TeamSimulator:
         else:
             rec_x = np.zeros((0, 1, 1, NX))
             rec_u = np.zeros((0, 1, 1, 6))
-        cl.run_closed_loop(
+        cl.closed_loop_kernel(self.batch)(
             self.x, self.t, n_periods, scn.substeps, scn.dt, mode, ctrl,
             self.edges, self.edge_f, self.ptr, self.nbr, self.edg, self.sgn, self.agent_f,
             self.rho_v0, self.gains, self.u_max, u_ext,
@@ -232,7 +232,7 @@ class TeamSimulator:
             self.d_col2, self.d_con2, self.theta_max,
             record_every, rec_x, rec_u,
             self.stats, self.min_mp, self.min_mq, self.min_mv, self.min_d2, self.max_d2,
-            not self._tracked_initial,
+            not self._tracked_initial, True,
         )  # fmt: skip
         self._tracked_initial = True
         self.periods += n_periods

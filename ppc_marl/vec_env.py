@@ -106,7 +106,8 @@ class SharedPolicyVecEnv(VecEnv):
                 self._rngs[b] = np.random.default_rng(s)
         self._copy_seeds = [None] * self.n_copies
         if not self._started:
-            self.sim.reset(self._rngs[0])  # allocates; every copy is then reset on its own
+            # allocate with a throwaway generator; every copy is then reset from its own
+            self.sim.reset(np.random.default_rng(0))
             self._started = True
         self.sim.reset_copies(range(self.n_copies), self._rngs)
         self._done_copies[:] = False

@@ -1,0 +1,15 @@
+# SAC on the centralized Gymnasium joint view (joint observation -> joint action);
+# practical for small teams only.
+default:
+  total_timesteps: 100000
+  policy_kwargs:
+    net_arch: [256, 256]
+  hyperparameters:
+    learning_rate: 0.0003
+    buffer_size: 200000
+    batch_size: 256
+    learning_starts: 2000
+    gamma: 0.99
+    tau: 0.005
+    train_freq: 1
+    gradient_steps: 1

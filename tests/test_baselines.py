@@ -1,0 +1,319 @@
+"""stable-baselines3 baselines (training runs, residual PPO) and the evaluation against
+PPC's guarantees.
+
+Runs are tiny (a few hundred steps, small networks, short episodes): these tests check
+the plumbing (files, configs, resuming, the residual's bound, the evaluation's tables)
+against SB3's own readers, the single ParallelEnv and hand-derived expectations, not
+what a policy learns.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+from stable_baselines3.common.vec_env import VecMonitor
+
+import ppc_marl
+import ppc_marl.evaluation as evaluation
+import ppc_marl.training as training
+from ppc_marl.cli import main as cli_main
+from ppc_marl.residual import ResidualVecEnv, residual_action
+from ppc_marl.vec_env import SharedPolicyVecEnv
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIGS = REPO / "baselines" / "configs"
+N = 4  # agents in `default`
+CYCLES = 20  # episode length of the tiny training runs
+BUDGET = {"ppo": 512, "residual_ppo": 512, "sac": 300}
+_PPO_SMALL = {
+    "n_copies": 2,
+    "max_cycles": CYCLES,
+    "policy_kwargs": {"net_arch": [32, 32]},
+    "hyperparameters": {"n_steps": 16, "batch_size": 64, "n_epochs": 1},
+}  # 2 copies x 4 agents x 16 steps = 128 agent-steps per rollout
+OVERRIDES = {
+    "ppo": _PPO_SMALL,
+    "residual_ppo": _PPO_SMALL,
+    "sac": {
+        "max_cycles": CYCLES,
+        "policy_kwargs": {"net_arch": [32, 32]},
+        "hyperparameters": {"learning_starts": 50, "batch_size": 32, "buffer_size": 1000},
+    },
+}
+
+
+def _one_thread() -> None:
+    torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _light_torch():
+    """One torch thread, also inside training/evaluation (they would ask for two)."""
+    before = torch.get_num_threads()
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(training, "_set_threads", _one_thread)
+        mp.setattr(evaluation, "_torch_threads", _one_thread)
+        torch.set_num_threads(1)
+        yield
+    torch.set_num_threads(before)
+
+
+def _train(algo: str, runs: Path, name: str | None = None, **kw) -> Path:
+    return training.train(algo, "default", name=name or algo,
+                          total_timesteps=kw.pop("total_timesteps", BUDGET[algo]),
+                          runs_dir=runs, config_dir=str(CONFIGS), progress=False,
+                          overrides=OVERRIDES[algo], **kw)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("runs")
+    return {algo: _train(algo, root) for algo in training.ALGOS}
+
+
+# ---------------------------------------------------------------------------- training
+@pytest.mark.parametrize("algo", ["ppo", "residual_ppo", "sac"])
+def test_tiny_training_run_writes_model_config_and_monitor(runs, algo):
+    run = runs[algo]
+    assert run.name == algo
+    for f in ("model.zip", "config.yaml", "monitor.csv"):
+        assert (run / f).is_file(), f
+    cfg = yaml.safe_load((run / "config.yaml").read_text())
+    assert cfg["algo"] == algo
+    assert cfg["scenario"] == "default"
+    assert cfg["seed"] == 0
+    assert cfg["trained_timesteps"] >= BUDGET[algo]
+    assert isinstance(cfg["command"], str) and cfg["command"]
+    assert cfg["max_cycles"] == CYCLES
+    if algo == "residual_ppo":
+        assert 0 < cfg["beta"] <= 1
+    # SB3's monitor format: a '#' JSON line (t_start), then columns r, l, t
+    head, *body = (run / "monitor.csv").read_text().splitlines()
+    assert head.startswith("#") and "t_start" in json.loads(head[1:])
+    table = list(csv.DictReader(body))
+    assert body[0].split(",")[:3] == ["r", "l", "t"]
+    # episodes of at most CYCLES steps fit in the budget: some were recorded
+    assert len(table) >= 1
+    lengths = [int(r["l"]) for r in table]
+    assert min(lengths) >= 1 and max(lengths) <= CYCLES
+    assert all(math.isfinite(float(r["r"])) and float(r["t"]) >= 0 for r in table)
+    # the saved model loads with SB3 and acts in the action space
+    from stable_baselines3 import PPO, SAC
+
+    model = (SAC if algo == "sac" else PPO).load(run / "model.zip", device="cpu")
+    assert model.num_timesteps == cfg["trained_timesteps"]
+
+
+def test_resume_continues_from_the_saved_model(runs, tmp_path):
+    first = yaml.safe_load((runs["ppo"] / "config.yaml").read_text())["trained_timesteps"]
+    more = 256  # two rollouts of 128 agent-steps
+    run = _train("ppo", tmp_path, name="resumed", total_timesteps=more,
+                 resume=runs["ppo"] / "model.zip")  # fmt: skip
+    cfg = yaml.safe_load((run / "config.yaml").read_text())
+    assert cfg["trained_timesteps"] >= first + more
+    assert (run / "model.zip").is_file() and (run / "monitor.csv").is_file()
+
+
+def test_unknown_algo_is_rejected():
+    with pytest.raises(ValueError, match="a2c"):
+        training.load_config("a2c", "default", CONFIGS)
+    with pytest.raises(ValueError, match="a2c"):
+        training.train("a2c", "default", config_dir=str(CONFIGS), progress=False)
+
+
+def test_configs_exist_for_every_algo():
+    for algo in training.ALGOS:
+        cfg = training.load_config(algo, "default", CONFIGS)
+        assert int(cfg["total_timesteps"]) > 0
+        # an unknown scenario falls back to the `default` entry
+        assert training.load_config(algo, "no_such_scenario", CONFIGS) == cfg
+
+
+# ---------------------------------------------------------------------------- residual
+def test_residual_action_is_bounded_by_beta():
+    rng = np.random.default_rng(0)
+    for beta in (0.05, 0.1, 0.5, 1.0):
+        a_ppc = rng.uniform(-1.5, 1.5, (500, 6))  # PPC's own may sit outside [-1, 1]
+        a_rl = rng.normal(0, 1, (500, 6)) * rng.choice([0.1, 1.0, 1e3], (500, 6))
+        a = residual_action(a_ppc, a_rl, beta)
+        assert a.dtype == np.float32 and a.shape == (500, 6)
+        assert (np.abs(a) <= 1).all()
+        dev = np.abs(a.astype(np.float64) - np.clip(a_ppc, -1, 1))
+        assert dev.max() <= beta + 1e-6
+        # |a_rl| >> 1 pushes exactly beta towards its sign (until the limit)
+        big = np.abs(a_rl) > 1
+        hand = np.clip(a_ppc + beta * np.sign(a_rl), -1, 1)
+        np.testing.assert_allclose(a[big], hand[big], atol=1e-6)
+    # a zero residual is PPC's clipped action
+    a_ppc = rng.uniform(-2, 2, (50, 6))
+    np.testing.assert_allclose(residual_action(a_ppc, np.zeros((50, 6)), 0.3),
+                               np.clip(a_ppc, -1, 1), atol=1e-7)  # fmt: skip
+
+
+@pytest.mark.parametrize("monitored", [False, True])
+def test_residual_vec_env_applies_ppc_plus_at_most_beta(monitored):
+    beta = 0.1
+    inner = SharedPolicyVecEnv("default", n_copies=2, seed=4)
+    venv = ResidualVecEnv(VecMonitor(inner) if monitored else inner, beta=beta)
+    ppc = ppc_marl.PPCPolicy(inner)  # our own PPC, fed the same observations
+    obs = venv.reset()
+    rng = np.random.default_rng(1)
+    for k in range(6):
+        a_ppc, _ = ppc.predict(obs)
+        a_rl = rng.normal(0, 5, (venv.num_envs, 6)).astype(np.float32)  # mostly |a| >> 1
+        if k == 0:
+            a_rl[:] = 0.0
+        obs, _, _, _ = venv.step(a_rl)
+        applied = (inner.last_u / inner.action_scale).reshape(-1, 6)
+        dev = np.abs(applied - np.clip(a_ppc.astype(np.float64), -1, 1))
+        assert dev.max() <= beta + 1e-6, f"step {k}"
+        if k == 0:
+            np.testing.assert_allclose(applied, np.clip(a_ppc, -1, 1), atol=1e-6)
+        else:
+            hand = np.clip(a_ppc + beta * np.clip(a_rl, -1, 1), -1, 1)
+            np.testing.assert_allclose(applied, hand, atol=1e-6)
+
+
+def test_residual_beta_is_validated():
+    for beta in (0.0, -0.1, 1.5):
+        with pytest.raises(ValueError, match="beta"):
+            ResidualVecEnv(SharedPolicyVecEnv("default"), beta=beta)
+
+
+# ---------------------------------------------------------------------------- evaluation
+ROW_KEYS = set(evaluation.METRICS) | {"policy", "kind", "scenario", "seed", "steps"}
+
+
+def test_ppc_holds_and_zero_does_not():
+    rows, rec = evaluation.evaluate_policy("ppc", "default", seeds=range(3))
+    assert rec is None
+    assert [r["seed"] for r in rows] == [0, 1, 2]
+    steps = ppc_marl.load_scenario("default").n_steps  # 10 s / 20 ms
+    for r in rows:
+        assert set(r) == ROW_KEYS
+        assert r["policy"] == "ppc" and r["kind"] == "analytic" and r["scenario"] == "default"
+        assert r["envelopes_held"] is True and r["collision"] is False
+        assert r["connectivity_loss"] is False
+        assert r["steps"] == steps
+        assert r["edge_steps_inside"] == 1.0
+        assert 0 < r["min_margin"] <= 1
+        assert r["integral_u2"] > 0
+    zero, _ = evaluation.evaluate_policy("zero", "default", seeds=range(3))
+    for r in zero:
+        assert set(r) == ROW_KEYS
+        assert r["policy"] == "zero"
+        assert r["envelopes_held"] is False
+        assert r["integral_u2"] == 0.0 and r["saturation_fraction"] == 0.0
+        assert 1 <= r["steps"] <= steps
+
+
+def test_evaluation_episodes_are_the_parallel_envs_seeded_episodes():
+    """Each row's episode is ``parallel_env().reset(seed=seed)`` under the same policy."""
+    seeds, cycles = [5, 6], 100
+    rows, _ = evaluation.evaluate_policy("ppc", "default", seeds=seeds, max_cycles=cycles)
+    scn = ppc_marl.load_scenario("default")
+    for row, s in zip(rows, seeds, strict=True):
+        env = ppc_marl.parallel_env("default", max_cycles=cycles)
+        pol = ppc_marl.PPCPolicy(env)
+        obs, _ = env.reset(seed=s)
+        ret, u2, steps = 0.0, 0.0, 0
+        while env.agents:
+            act = pol.act(obs)
+            u = np.clip(np.stack(list(act.values())), -1, 1) * env.action_scale
+            u2 += float((u**2).sum()) * scn.control_period
+            obs, rew, _, _, _ = env.step(act)
+            ret += float(np.mean(list(rew.values())))
+            steps += 1
+        assert row["seed"] == s
+        assert row["steps"] == steps, f"seed {s}"
+        assert row["return"] == pytest.approx(ret, rel=1e-5, abs=1e-5), f"seed {s}"
+        assert row["integral_u2"] == pytest.approx(u2, rel=1e-5), f"seed {s}"
+        assert row["min_margin"] == pytest.approx(env.episode_min_margin.min(), rel=1e-6)
+
+
+@pytest.mark.parametrize("algo", ["ppo", "residual_ppo", "sac"])
+def test_evaluate_a_trained_model_folder(runs, algo):
+    rows, _ = evaluation.evaluate_policy(str(runs[algo]), "default", seeds=range(2),
+                                         max_cycles=CYCLES)  # fmt: skip
+    assert len(rows) == 2
+    for r in rows:
+        assert set(r) == ROW_KEYS
+        assert r["policy"] == algo and r["kind"] == algo
+        assert 1 <= r["steps"] <= CYCLES
+        assert all(math.isfinite(r[k]) for k in ("return", "integral_u2", "min_margin"))
+
+
+def test_load_policy_rejects_an_unknown_spec(tmp_path):
+    venv = SharedPolicyVecEnv("default")
+    with pytest.raises(ValueError, match="no_such_policy"):
+        evaluation.load_policy("no_such_policy", venv)
+    with pytest.raises(ValueError, match="not_a_model"):
+        evaluation.load_policy(str(tmp_path / "not_a_model"), venv)
+
+
+def _read_csv(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_run_evaluation_writes_tables_map_and_figures(runs, tmp_path):
+    import matplotlib.pyplot as plt
+
+    out = tmp_path / "eval"
+    model = str(runs["ppo"])
+    res = evaluation.run_evaluation(out=out, episodes=3, policies=["ppc", "zero", model],
+                                    periods=(0.02,), scales=(1.0,), map_episodes=2,
+                                    workers=1)  # fmt: skip
+    rows = _read_csv(out / "episodes.csv")
+    assert len(rows) == 3 * 3
+    assert ROW_KEYS <= set(rows[0])
+    names = [r["policy"] for r in rows]
+    assert sorted(set(names)) == sorted({"ppc", "zero", "ppo"})
+    for name in ("ppc", "zero", "ppo"):
+        mine = [r for r in rows if r["policy"] == name]
+        assert sorted(int(r["seed"]) for r in mine) == [0, 1, 2]
+    assert all(r["envelopes_held"] == "True" for r in rows if r["policy"] == "ppc")
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["episodes_per_policy"] == 3
+    per = summary["summary"]["default"]
+    assert set(per) == {"ppc", "zero", "ppo"}
+    assert per["ppc"]["envelopes_held"] == 1.0 and per["zero"]["envelopes_held"] == 0.0
+    assert per["ppc"]["episodes"] == 3
+    md = (out / "summary.md").read_text()
+    assert "| ppc |" in md and "| zero |" in md and "Guarantee map" in md
+    grid = _read_csv(out / "guarantee_map.csv")
+    assert list(grid[0]) == ["policy", "control_period", "disturbance_scale", "violation_rate"]
+    # the map covers the policies that are not plain baselines: ppc and the model
+    assert sorted(r["policy"] for r in grid) == ["ppc", "ppo"]
+    for r in grid:
+        assert float(r["control_period"]) == 0.02 and float(r["disturbance_scale"]) == 1.0
+        assert 0.0 <= float(r["violation_rate"]) <= 1.0
+    assert float(next(r for r in grid if r["policy"] == "ppc")["violation_rate"]) == 0.0
+    assert res["guarantee_map"] and len(res["guarantee_map"]) == 2
+    pngs = sorted(out.glob("*.png"))
+    assert {"errors_vs_envelopes.png", "satisfaction_default.png",
+            "guarantee_map.png"} <= {p.name for p in pngs}  # fmt: skip
+    for p in pngs:
+        img = plt.imread(p)
+        assert img.ndim == 3 and img.shape[0] > 50 and img.shape[1] > 50
+
+
+def test_cli_evaluate_returns_zero(tmp_path, capsys):
+    out = tmp_path / "cli"
+    rc = cli_main(["evaluate", "--out", str(out), "--episodes", "2", "--policies", "ppc",
+                   "--periods", "0.02", "--scales", "1", "--map-episodes", "1",
+                   "--workers", "1", "--no-plots"])  # fmt: skip
+    assert rc == 0
+    rows = _read_csv(out / "episodes.csv")
+    assert [r["policy"] for r in rows] == ["ppc", "ppc"]
+    assert (out / "summary.json").is_file() and (out / "summary.md").is_file()
+    assert len(_read_csv(out / "guarantee_map.csv")) == 1
+    assert not list(out.glob("*.png"))
+    assert "ppc" in capsys.readouterr().out

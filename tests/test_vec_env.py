@@ -1,0 +1,332 @@
+"""The stable-baselines3 shared-policy VecEnv (one entry per (copy, agent)).
+
+The reference is always the single ParallelEnv (``ppc_marl.parallel_env``) seeded with
+the copy's seed and driven by the same actions, SB3's own wrappers and algorithms, or
+expectations derived by hand from the documented semantics; never an earlier run of
+the vec env itself.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.vec_env import VecCheckNan, VecMonitor
+
+import ppc_marl
+from ppc_marl.vec_env import SharedPolicyVecEnv
+
+SCN = "default"
+N = 4  # agents in `default` (a chain 0-1-2-3)
+
+# A constant action that tears copy `b`'s chain apart: agent_0 pushed to -x and agent_3
+# to +x at the force limit (100 N on 1-2 kg); the end edges exceed the sensing range
+# (sqrt(7) m, from at most 2.4 m) within a few control periods: a connectivity loss.
+TEAR = np.zeros((N, 6), dtype=np.float32)
+TEAR[0, 0] = -1.0
+TEAR[N - 1, 0] = 1.0
+
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def stack(obs: dict, agents) -> np.ndarray:
+    return np.stack([obs[a] for a in agents])
+
+
+def reference_reset(seed: int, **kwargs):
+    env = ppc_marl.parallel_env(SCN, **kwargs)
+    obs, _ = env.reset(seed=seed)
+    return env, obs
+
+
+def rows(b: int) -> slice:
+    return slice(b * N, (b + 1) * N)
+
+
+def time_of(venv, obs_rows: np.ndarray) -> np.ndarray:
+    return obs_rows[:, venv.layout.own["time"]].ravel()
+
+
+# ---------------------------------------------------------------------------- layout
+def test_public_name():
+    """DESIGN.md's public contract: ``ppc_marl.SharedPolicyVecEnv("default", n_copies=...)``."""
+    assert getattr(ppc_marl, "SharedPolicyVecEnv", None) is SharedPolicyVecEnv
+
+
+def test_num_envs_and_spaces_match_the_parallel_env():
+    venv = SharedPolicyVecEnv(SCN, n_copies=3)
+    env = ppc_marl.parallel_env(SCN)
+    assert venv.n_agents == N
+    assert venv.num_envs == 3 * N
+    for a in env.possible_agents:
+        assert venv.observation_space == env.observation_space(a)
+        assert venv.action_space == env.action_space(a)
+    obs = venv.reset()
+    assert obs.shape == (3 * N, env.observation_space("agent_0").shape[0])
+    assert obs.dtype == np.float32
+
+
+def test_first_observations_are_the_parallel_envs_with_seed_s_plus_b():
+    """Entry b*N + i is agent i of copy b; copy b's first episode is reset(seed=s+b)."""
+    s = 7
+    venv = SharedPolicyVecEnv(SCN, n_copies=3, seed=s)
+    obs = venv.reset()
+    for b in range(3):
+        env, ref = reference_reset(s + b)
+        np.testing.assert_array_equal(obs[rows(b)], stack(ref, env.possible_agents),
+                                      err_msg=f"copy {b} (seed {s + b})")  # fmt: skip
+
+
+def test_seed_then_first_reset_matches_the_parallel_env():
+    """``seed(s)`` before the very first ``reset()`` (how SB3 seeds a VecEnv)."""
+    s = 21
+    venv = SharedPolicyVecEnv(SCN, n_copies=2)
+    venv.seed(s)
+    obs = venv.reset()
+    for b in range(2):
+        env, ref = reference_reset(s + b)
+        np.testing.assert_array_equal(obs[rows(b)], stack(ref, env.possible_agents),
+                                      err_msg=f"copy {b} (seed {s + b})")  # fmt: skip
+
+
+def test_whole_episode_under_ppc_equals_the_parallel_env():
+    """Observations, rewards and the end of the episode, step by step, for every copy.
+
+    The vec env is reset once before seeding so that this test checks stepping and
+    autoreset even if the very first reset were off (that is the test above).
+    """
+    s, b_n = 11, 3
+    venv = SharedPolicyVecEnv(SCN, n_copies=b_n)
+    venv.reset()
+    venv.seed(s)
+    obs = venv.reset()
+    vpol = ppc_marl.PPCPolicy(venv)
+    envs, sobs, spols = [], [], []
+    for b in range(b_n):
+        env, o = reference_reset(s + b)
+        envs.append(env)
+        sobs.append(o)
+        spols.append(ppc_marl.PPCPolicy(env))
+        np.testing.assert_array_equal(obs[rows(b)], stack(o, env.possible_agents))
+    agents = envs[0].possible_agents
+    max_cycles = envs[0].max_cycles
+    assert max_cycles == venv.max_cycles
+    for k in range(1, max_cycles + 1):
+        actions, _ = vpol.predict(obs)
+        assert actions.shape == (b_n * N, 6)
+        obs, rew, dones, infos = venv.step(actions)
+        assert rew.dtype == np.float32 and rew.shape == (b_n * N,)
+        for b, env in enumerate(envs):
+            o, r, te, tr, _ = env.step(spols[b].act(sobs[b]))
+            sobs[b] = o
+            ref = stack(o, agents)
+            ended = any(te.values()) or any(tr.values())
+            assert bool(dones[rows(b)].all()) == ended, f"step {k}, copy {b}"
+            assert bool(dones[rows(b)].any()) == ended, f"step {k}, copy {b}"
+            np.testing.assert_allclose(rew[rows(b)], [r[a] for a in agents], rtol=1e-6,
+                                       atol=1e-6, err_msg=f"step {k}, copy {b}")  # fmt: skip
+            if ended:
+                term = np.stack([infos[b * N + i]["terminal_observation"] for i in range(N)])
+                np.testing.assert_array_equal(term, ref, err_msg=f"step {k}, copy {b}")
+                for i in range(N):
+                    assert infos[b * N + i]["TimeLimit.truncated"] == (
+                        any(tr.values()) and not any(te.values()))  # fmt: skip
+                assert (time_of(venv, obs[rows(b)]) == 0).all()
+            else:
+                np.testing.assert_array_equal(obs[rows(b)], ref, err_msg=f"step {k}, copy {b}")
+        if dones.all():
+            break
+    # PPC holds `default` to the end: every copy is truncated at max_cycles
+    assert k == max_cycles
+
+
+# ---------------------------------------------------------------------------- autoreset
+def _run_with_tear(s: int, tear_copy: int | None, steps: int, autoreset: bool = True):
+    """PPC on every copy except ``tear_copy`` (TEAR there); the per-step outputs."""
+    venv = SharedPolicyVecEnv(SCN, n_copies=3, autoreset=autoreset)
+    venv.reset()
+    venv.seed(s)
+    obs = venv.reset()
+    pol = ppc_marl.PPCPolicy(venv)
+    out = [(obs, None, None, None, venv.sim.x.copy())]
+    for _ in range(steps):
+        a, _ = pol.predict(obs)
+        if tear_copy is not None:
+            a[rows(tear_copy)] = TEAR
+        obs, rew, dones, infos = venv.step(a)
+        out.append((obs, rew, dones, infos, venv.sim.x.copy()))
+    return venv, out
+
+
+def test_autoreset_of_one_finished_copy():
+    s, torn, steps = 3, 1, 30
+    venv, run = _run_with_tear(s, torn, steps)
+    # the single-env reference of the torn copy under the same constant action
+    env, o = reference_reset(s + torn)
+    agents = env.possible_agents
+    end = None
+    for k in range(1, steps + 1):
+        o, _, te, tr, info = env.step({a: TEAR[i] for i, a in enumerate(agents)})
+        if any(te.values()) or any(tr.values()):
+            end = k
+            break
+    assert end is not None and any(te.values()), "the reference copy did not terminate"
+    assert end < steps
+    reason = info["agent_0"]["termination_reason"]
+    for k in range(1, end):
+        assert not run[k][2].any(), f"step {k}: nothing should be done yet"
+    obs, _, dones, infos, _ = run[end]
+    assert dones[rows(torn)].all()
+    assert not dones[: torn * N].any() and not dones[(torn + 1) * N :].any()
+    term = np.stack([infos[torn * N + i]["terminal_observation"] for i in range(N)])
+    np.testing.assert_array_equal(term, stack(o, agents))
+    assert np.isfinite(term).all()
+    assert not np.array_equal(term, obs[rows(torn)])
+    for i in range(N):
+        info_e = infos[torn * N + i]
+        assert info_e["TimeLimit.truncated"] is False
+        assert info_e["termination_reason"] == reason
+    for e in range(3 * N):
+        if e // N != torn:
+            assert "terminal_observation" not in infos[e]
+    # the returned observation is a new episode's first one (time 0) ...
+    assert (time_of(venv, obs[rows(torn)]) == 0).all()
+    assert (time_of(venv, obs[: torn * N]) > 0).all()
+    # ... and the copy goes on: the next step is at time one control period
+    nxt = run[end + 1][0]
+    np.testing.assert_allclose(time_of(venv, nxt[rows(torn)]),
+                               venv.scenario.control_period, rtol=1e-6)  # fmt: skip
+
+    # the other copies are exactly those of a run in which nobody was torn
+    _, calm = _run_with_tear(s, None, steps)
+    others = [b for b in range(3) if b != torn]
+    for k in range(steps + 1):
+        for b in others:
+            np.testing.assert_array_equal(run[k][0][rows(b)], calm[k][0][rows(b)],
+                                          err_msg=f"step {k}, copy {b}")  # fmt: skip
+            if k:
+                np.testing.assert_array_equal(run[k][1][rows(b)], calm[k][1][rows(b)])
+
+
+def test_truncation_at_max_cycles():
+    venv = SharedPolicyVecEnv(SCN, n_copies=2, seed=0, max_cycles=5)
+    obs = venv.reset()
+    pol = ppc_marl.PPCPolicy(venv)
+    for k in range(1, 6):
+        obs, _, dones, infos = venv.step(pol.predict(obs)[0])
+        if k < 5:
+            assert not dones.any(), f"step {k}"
+    assert dones.shape == (2 * N,) and dones.all()
+    for e in range(2 * N):
+        assert infos[e]["TimeLimit.truncated"] is True
+        assert np.isfinite(infos[e]["terminal_observation"]).all()
+        np.testing.assert_allclose(infos[e]["terminal_observation"][venv.layout.own["time"]],
+                                   5 * venv.scenario.control_period, rtol=1e-6)  # fmt: skip
+    assert (time_of(venv, obs) == 0).all()
+
+
+# ---------------------------------------------------------------------------- seeding
+def test_copies_get_distinct_seeds_and_formations():
+    s = 100
+    venv = SharedPolicyVecEnv(SCN, n_copies=3)
+    seeds = venv.seed(s)
+    assert len(seeds) == 3 * N
+    for e, v in enumerate(seeds):
+        assert v == s + e // N
+    first = venv.reset()
+    for b in range(3):
+        for c in range(b + 1, 3):
+            assert not np.array_equal(first[rows(b)], first[rows(c)])
+    # reseeding reproduces the first observations (and they are the references')
+    venv.seed(s)
+    again = venv.reset()
+    np.testing.assert_array_equal(again, first)
+    for b in range(3):
+        env, ref = reference_reset(s + b)
+        np.testing.assert_array_equal(again[rows(b)], stack(ref, env.possible_agents))
+
+
+# ---------------------------------------------------------------------------- SB3
+def test_vec_check_nan_and_vec_monitor_over_random_episodes():
+    venv = SharedPolicyVecEnv(SCN, n_copies=2, seed=5, max_cycles=40)
+    wrapped = VecCheckNan(VecMonitor(venv), raise_exception=True)
+    obs = wrapped.reset()
+    rng = np.random.default_rng(0)
+    episodes = np.zeros(wrapped.num_envs, int)
+    for _ in range(400):
+        a = rng.uniform(-1, 1, (wrapped.num_envs, 6)).astype(np.float32)
+        obs, rew, dones, infos = wrapped.step(a)
+        assert np.isfinite(obs).all() and np.isfinite(rew).all()
+        for e in np.flatnonzero(dones):
+            ep = infos[e]["episode"]  # VecMonitor's record
+            assert 1 <= ep["l"] <= 40
+            episodes[e] += 1
+        if (episodes >= 2).all():
+            break
+    assert (episodes >= 2).all(), episodes
+
+
+def test_ppo_learns_on_the_vec_env():
+    venv = SharedPolicyVecEnv(SCN, n_copies=2, seed=0, max_cycles=20)
+    model = PPO("MlpPolicy", venv, n_steps=8, batch_size=32, n_epochs=1, seed=0, device="cpu",
+                policy_kwargs={"net_arch": [16, 16]})  # fmt: skip
+    model.learn(64)
+    assert model.num_timesteps >= 64
+    a, _ = model.predict(venv.reset(), deterministic=True)
+    assert a.shape == (venv.num_envs, 6)
+
+
+# ---------------------------------------------------------------------------- bad input
+def test_bad_actions_raise_and_leave_the_state_unchanged():
+    venv = SharedPolicyVecEnv(SCN, n_copies=2, seed=1)
+    clean = SharedPolicyVecEnv(SCN, n_copies=2, seed=1)
+    obs = venv.reset()
+    clean.reset()
+    x0 = venv.sim.x.copy()
+    good = np.zeros((venv.num_envs, 6), np.float32)
+    with pytest.raises(ValueError, match=r"shape"):
+        venv.step(np.zeros((venv.num_envs, 5), np.float32))
+    with pytest.raises(ValueError, match=r"shape"):
+        venv.step(np.zeros((venv.num_envs - 1, 6), np.float32))
+    np.testing.assert_array_equal(venv.sim.x, x0)
+    for e, val in ((6, np.nan), (1, np.inf)):
+        bad = good.copy()
+        bad[e, 2] = val
+        with pytest.raises(ValueError) as exc:
+            venv.step(bad)
+        msg = str(exc.value)
+        assert f"entry {e}" in msg and f"copy {e // N}" in msg and f"agent_{e % N}" in msg
+        np.testing.assert_array_equal(venv.sim.x, x0)
+    np.testing.assert_array_equal(venv.sim.periods, 0)
+    # nothing half-applied: the next valid step equals a clean env's
+    o1, r1, d1, _ = venv.step(good)
+    o2, r2, d2, _ = clean.step(good)
+    np.testing.assert_array_equal(o1, o2)
+    np.testing.assert_array_equal(r1, r2)
+    assert not np.array_equal(o1, obs)
+
+
+def test_without_autoreset_a_finished_copy_stays_frozen():
+    torn, steps = 0, 25
+    venv, run = _run_with_tear(9, torn, steps, autoreset=False)
+    end = next(k for k in range(1, steps + 1) if run[k][2][rows(torn)].all())
+    assert end < steps - 3
+    x_end = run[end][4][torn]
+    obs_end = run[end][0][rows(torn)]
+    assert not (time_of(venv, obs_end) == 0).any()  # not reset
+    for k in range(end + 1, steps + 1):
+        obs, rew, dones, infos, x = run[k]
+        assert dones[rows(torn)].all(), f"step {k}"
+        assert not dones[N:].any(), f"step {k}"
+        np.testing.assert_array_equal(rew[rows(torn)], 0.0)
+        np.testing.assert_array_equal(x[torn], x_end)
+        np.testing.assert_array_equal(obs[rows(torn)], obs_end)
+        assert not np.array_equal(x[1:], run[k - 1][4][1:])  # the others go on
+        assert "terminal_observation" not in infos[torn * N]
