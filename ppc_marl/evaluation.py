@@ -332,8 +332,9 @@ def run_evaluation(out: str | Path = "results/evaluate", scenarios=("default",),
     if map_episodes > 0 and periods and scales:
         total = len(learned) * len(periods) * len(scales)
         with tqdm(total=total, desc="guarantee map", unit="cell") as bar:
-            map_rows = guarantee_map(learned, scenarios[0], periods, scales,
-                                     range(10_000, 10_000 + map_episodes), workers, bar)  # fmt: skip
+            map_seeds = range(10_000, 10_000 + map_episodes)
+            map_rows = guarantee_map(learned, scenarios[0], periods, scales, map_seeds, workers,
+                                     bar)  # fmt: skip
         _write_rows(out / "guarantee_map.csv", map_rows)
     result = {"episodes_per_policy": episodes, "seeds": [seeds[0], seeds[-1]],
               "summary": summary, "guarantee_map": map_rows}  # fmt: skip
