@@ -61,6 +61,97 @@ def _compile_times() -> dict:
     return out
 
 
+def _env_steps_per_s(seconds: float) -> float:
+    from .env import parallel_env
+    from .policies import PPCPolicy
+
+    env = parallel_env("default")
+    pol = PPCPolicy(env)
+    obs, _ = env.reset(seed=0)
+    for _ in range(50):
+        obs, *_ = env.step(pol.act(obs))
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        obs, *_ = env.step(pol.act(obs))
+        n += 1
+        if not env.agents:
+            obs, _ = env.reset()
+    return n / (time.perf_counter() - t0)
+
+
+def _mpe2_steps_per_s(seconds: float) -> float | None:
+    try:
+        from mpe2 import simple_spread_v3
+    except ImportError:
+        return None
+    env = simple_spread_v3.parallel_env(N=3)
+    env.reset(seed=0)
+    spaces = {a: env.action_space(a) for a in env.possible_agents}
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        env.step({a: spaces[a].sample() for a in env.agents})
+        n += 1
+        if not env.agents:
+            env.reset()
+    return n / (time.perf_counter() - t0)
+
+
+def _vec_agent_steps_per_s(copies: int, seconds: float, policy: str) -> float:
+    from .policies import PPCPolicy
+    from .vec_env import SharedPolicyVecEnv
+
+    venv = SharedPolicyVecEnv("default", n_copies=copies, seed=0)
+    obs = venv.reset()
+    rng = np.random.default_rng(0)
+    ppc = PPCPolicy(venv) if policy == "ppc" else None
+
+    def act(o):
+        if ppc is not None:
+            return ppc.predict(o)[0]
+        return rng.uniform(-1, 1, (venv.num_envs, 6)).astype(np.float32)
+
+    for _ in range(5):
+        obs, *_ = venv.step(act(obs))
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        obs, *_ = venv.step(act(obs))
+        n += 1
+    return n * venv.num_envs / (time.perf_counter() - t0)
+
+
+def _vmas_agent_steps_per_s(copies: int, seconds: float) -> float | None:
+    try:
+        import torch
+        import vmas
+    except ImportError:
+        return None
+    torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+    env = vmas.make_env("navigation", num_envs=copies, device="cpu", n_agents=4, seed=0,
+                        continuous_actions=True)  # fmt: skip
+    env.reset()
+
+    def act():
+        return [env.get_random_action(a) for a in env.agents]
+
+    for _ in range(5):
+        env.step(act())
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        env.step(act())
+        n += 1
+    return n * copies * 4 / (time.perf_counter() - t0)
+
+
+def _rss_mb(code: str) -> float:
+    """Peak RSS [MB] of a fresh process running ``code`` (after its imports)."""
+    prog = (
+        "import resource, numpy as np\n" + code +
+        "\nprint(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)"
+    )  # fmt: skip
+    res = subprocess.run([sys.executable, "-c", prog], capture_output=True, text=True, check=True)
+    return float(res.stdout.strip().splitlines()[-1])
+
+
 def run_bench(out: str | Path | None = "results/bench.json", quick: bool = False) -> dict:
     """Run the benchmarks, print a table and write JSON to ``out`` (None: don't write)."""
     from . import random_tree_scenario, simulate
@@ -113,6 +204,45 @@ def run_bench(out: str | Path | None = "results/bench.json", quick: bool = False
     res["per_agent_step_s"] = {str(k): v for k, v in per_agent.items()}
     res["n1000_over_n10"] = per_agent[1000] / per_agent[10]
     rows.append(("ratio N=1000 / N=10 per agent-step", res["n1000_over_n10"], "x"))
+
+    secs = 1.0 if quick else 3.0
+    env_sps = _env_steps_per_s(secs)
+    mpe = _mpe2_steps_per_s(secs)
+    res["env_steps_per_s"] = {"ppc_marl_default_ppc": env_sps, "mpe2_simple_spread_n3": mpe}
+    rows.append(("ParallelEnv default, PPC acting: env-steps/s", env_sps, "1/s"))
+    if mpe:
+        rows.append(("PettingZoo MPE2 simple_spread N=3, random actions: env-steps/s", mpe, "1/s"))
+        rows.append(("ratio ppc_marl / MPE2", env_sps / mpe, "x"))
+    copies = 256 if quick else 1024
+    vec_rand = _vec_agent_steps_per_s(copies, secs, "random")
+    vec_ppc = _vec_agent_steps_per_s(copies, secs, "ppc")
+    vmas_sps = _vmas_agent_steps_per_s(copies, secs)
+    res["vec_agent_steps_per_s"] = {"copies": copies, "random": vec_rand, "ppc": vec_ppc,
+                                    "vmas_navigation_4_agents": vmas_sps}  # fmt: skip
+    rows.append((f"SharedPolicyVecEnv {copies} x 4, random actions: agent-steps/s", vec_rand,
+                 "1/s"))  # fmt: skip
+    rows.append((f"SharedPolicyVecEnv {copies} x 4, PPC actions: agent-steps/s", vec_ppc, "1/s"))
+    if vmas_sps:
+        rows.append((f"VMAS navigation 4 agents, {copies} envs, CPU: agent-steps/s", vmas_sps,
+                     "1/s"))  # fmt: skip
+        rows.append(("ratio ppc_marl (random) / VMAS", vec_rand / vmas_sps, "x"))
+    mem_vec = _rss_mb(
+        "import ppc_marl\nv = ppc_marl.SharedPolicyVecEnv('default', n_copies=1024, seed=0)\n"
+        "o = v.reset()\nfor _ in range(20): v.step(np.zeros((v.num_envs, 6), np.float32))"
+    )
+    mem_base = _rss_mb("import ppc_marl, stable_baselines3")
+    mem_big = _rss_mb(
+        "import ppc_marl\ne = ppc_marl.parallel_env(ppc_marl.random_tree_scenario(1000, seed=1))\n"
+        "o, _ = e.reset(seed=0)\nfor _ in range(20): o, *_ = e.step({a: np.zeros(6, np.float32) "
+        "for a in e.agents})"
+    )
+    mem_core = _rss_mb("import ppc_marl")
+    res["memory_mb"] = {"vec_1024x4": mem_vec, "imports_with_sb3": mem_base,
+                        "env_n1000": mem_big, "imports_core": mem_core}  # fmt: skip
+    rows.append(("peak RSS, vec env 1024 x 4 (process, SB3 + torch imported)", mem_vec, "MB"))
+    rows.append(("  of which imports alone (ppc_marl + stable_baselines3)", mem_base, "MB"))
+    rows.append(("peak RSS, ParallelEnv N=1000 (process)", mem_big, "MB"))
+    rows.append(("  of which imports alone (ppc_marl)", mem_core, "MB"))
 
     print(f"command: {res['command']}")
     print("machine: " + ", ".join(f"{k}={v}" for k, v in res["machine"].items()))

@@ -87,6 +87,33 @@ def _control(
 
 
 @njit(cache=True)
+def _control_counted(
+    ctrl, xb, t, edges, edge_f, ptr, nbr, edg, sgn, agent_f, rho_v0b, gains, scratch, vdes, u,
+    counters, u_max, sb,
+):  # fmt: skip
+    """One controller evaluation, saturated, with its held/saturation counts in ``sb``."""
+    counters[:] = 0.0
+    _control(ctrl, xb, t, edges, edge_f, ptr, nbr, edg, sgn, agent_f, rho_v0b, gains, scratch,
+             vdes, u, counters)  # fmt: skip
+    nsat = saturate(u, u_max)
+    sb[STAT_HELD_P] += counters[0]
+    sb[STAT_HELD_Q] += counters[1]
+    sb[STAT_HELD_V] += counters[2]
+    sb[STAT_SAT] += nsat
+    sb[STAT_EVALS] += 1
+    if nsat > 0:
+        sb[STAT_SAT_EVALS] += 1
+
+
+@njit(cache=True)
+def _stage(xs, xb, h, k):
+    """``xs = xb + h k`` (an RK4 stage point)."""
+    for i in range(xb.shape[0]):
+        for c in range(xb.shape[1]):
+            xs[i, c] = xb[i, c] + h * k[i, c]
+
+
+@njit(cache=True)
 def _track(
     xb,
     t,
@@ -301,36 +328,17 @@ def run_closed_loop(
         for p in range(n_periods):
             tp = t0b + p * substeps * dt
             if alive:
-                counters[:] = 0.0
                 if ctrl == 3:
                     u[:, :] = u_ext[p, b]
+                    nsat = saturate(u, u_max)
+                    sb[STAT_SAT] += nsat
+                    sb[STAT_EVALS] += 1
+                    if nsat > 0:
+                        sb[STAT_SAT_EVALS] += 1
                 else:
-                    _control(
-                        ctrl,
-                        xb,
-                        tp,
-                        edges,
-                        edge_f,
-                        ptr,
-                        nbr,
-                        edg,
-                        sgn,
-                        agent_f,
-                        rho_v0[b],
-                        gains,
-                        scratch,
-                        vdes,
-                        u,
-                        counters,
-                    )
-                nsat = saturate(u, u_max)
-                sb[STAT_HELD_P] += counters[0]
-                sb[STAT_HELD_Q] += counters[1]
-                sb[STAT_HELD_V] += counters[2]
-                sb[STAT_SAT] += nsat
-                sb[STAT_EVALS] += 1
-                if nsat > 0:
-                    sb[STAT_SAT_EVALS] += 1
+                    _control_counted(ctrl, xb, tp, edges, edge_f, ptr, nbr, edg, sgn, agent_f,
+                                     rho_v0[b], gains, scratch, vdes, u, counters, u_max,
+                                     sb)  # fmt: skip
             if rec_every > 0 and p % rec_every == 0:
                 r = p // rec_every
                 if r < n_rec:
@@ -344,130 +352,26 @@ def run_closed_loop(
                 continue
             for s in range(substeps):
                 t = tp + s * dt
-                if mode == 1:
-                    u2 = 0.0
-                    for i in range(n):
-                        for c in range(6):
-                            u2 += u[i, c] * u[i, c]
-                    sb[STAT_U2] += u2 * dt
-                    rhs_team(xb, u, t, par[b], gust[b], gravity, k1)
-                    for i in range(n):
-                        for c in range(NX):
-                            xs[i, c] = xb[i, c] + 0.5 * dt * k1[i, c]
-                    rhs_team(xs, u, t + 0.5 * dt, par[b], gust[b], gravity, k2)
-                    for i in range(n):
-                        for c in range(NX):
-                            xs[i, c] = xb[i, c] + 0.5 * dt * k2[i, c]
-                    rhs_team(xs, u, t + 0.5 * dt, par[b], gust[b], gravity, k3)
-                    for i in range(n):
-                        for c in range(NX):
-                            xs[i, c] = xb[i, c] + dt * k3[i, c]
-                    rhs_team(xs, u, t + dt, par[b], gust[b], gravity, k4)
-                else:
-                    # RK4 on the closed-loop ODE: the controller at every stage
-                    if s > 0:
-                        counters[:] = 0.0
-                        _control(
-                            ctrl,
-                            xb,
-                            t,
-                            edges,
-                            edge_f,
-                            ptr,
-                            nbr,
-                            edg,
-                            sgn,
-                            agent_f,
-                            rho_v0[b],
-                            gains,
-                            scratch,
-                            vdes,
-                            u,
-                            counters,
-                        )
-                        nsat = saturate(u, u_max)
-                        sb[STAT_HELD_P] += counters[0]
-                        sb[STAT_HELD_Q] += counters[1]
-                        sb[STAT_HELD_V] += counters[2]
-                        sb[STAT_SAT] += nsat
-                        sb[STAT_EVALS] += 1
-                        if nsat > 0:
-                            sb[STAT_SAT_EVALS] += 1
-                    u2 = 0.0
-                    for i in range(n):
-                        for c in range(6):
-                            u2 += u[i, c] * u[i, c]
-                    sb[STAT_U2] += u2 * dt
-                    rhs_team(xb, u, t, par[b], gust[b], gravity, k1)
-                    for i in range(n):
-                        for c in range(NX):
-                            xs[i, c] = xb[i, c] + 0.5 * dt * k1[i, c]
-                    _control(
-                        ctrl,
-                        xs,
-                        t + 0.5 * dt,
-                        edges,
-                        edge_f,
-                        ptr,
-                        nbr,
-                        edg,
-                        sgn,
-                        agent_f,
-                        rho_v0[b],
-                        gains,
-                        scratch,
-                        vdes,
-                        u,
-                        counters,
-                    )
-                    saturate(u, u_max)
-                    rhs_team(xs, u, t + 0.5 * dt, par[b], gust[b], gravity, k2)
-                    for i in range(n):
-                        for c in range(NX):
-                            xs[i, c] = xb[i, c] + 0.5 * dt * k2[i, c]
-                    _control(
-                        ctrl,
-                        xs,
-                        t + 0.5 * dt,
-                        edges,
-                        edge_f,
-                        ptr,
-                        nbr,
-                        edg,
-                        sgn,
-                        agent_f,
-                        rho_v0[b],
-                        gains,
-                        scratch,
-                        vdes,
-                        u,
-                        counters,
-                    )
-                    saturate(u, u_max)
-                    rhs_team(xs, u, t + 0.5 * dt, par[b], gust[b], gravity, k3)
-                    for i in range(n):
-                        for c in range(NX):
-                            xs[i, c] = xb[i, c] + dt * k3[i, c]
-                    _control(
-                        ctrl,
-                        xs,
-                        t + dt,
-                        edges,
-                        edge_f,
-                        ptr,
-                        nbr,
-                        edg,
-                        sgn,
-                        agent_f,
-                        rho_v0[b],
-                        gains,
-                        scratch,
-                        vdes,
-                        u,
-                        counters,
-                    )
-                    saturate(u, u_max)
-                    rhs_team(xs, u, t + dt, par[b], gust[b], gravity, k4)
+                # CONTINUOUS: RK4 on the closed-loop ODE, the controller at every stage;
+                # ZOH: the period's action held through all four stages
+                cont = mode == 0
+                if cont and s > 0:
+                    _control_counted(ctrl, xb, t, edges, edge_f, ptr, nbr, edg, sgn, agent_f,
+                                     rho_v0[b], gains, scratch, vdes, u, counters, u_max,
+                                     sb)  # fmt: skip
+                u2 = 0.0
+                for i in range(n):
+                    for c in range(6):
+                        u2 += u[i, c] * u[i, c]
+                sb[STAT_U2] += u2 * dt
+                rhs_team(xb, u, t, par[b], gust[b], gravity, k1)
+                for h, kin, kout in ((0.5, k1, k2), (0.5, k2, k3), (1.0, k3, k4)):
+                    _stage(xs, xb, h * dt, kin)
+                    if cont:
+                        _control(ctrl, xs, t + h * dt, edges, edge_f, ptr, nbr, edg, sgn,
+                                 agent_f, rho_v0[b], gains, scratch, vdes, u, counters)  # fmt: skip
+                        saturate(u, u_max)
+                    rhs_team(xs, u, t + h * dt, par[b], gust[b], gravity, kout)
                 for i in range(n):
                     for c in range(NX):
                         xb[i, c] += (

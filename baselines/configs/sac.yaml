@@ -1,7 +1,7 @@
 # SAC on the centralized Gymnasium joint view (joint observation -> joint action);
 # practical for small teams only.
 default:
-  total_timesteps: 100000
+  total_timesteps: 50000
   policy_kwargs:
     net_arch: [256, 256]
   hyperparameters:
