@@ -12,7 +12,9 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["sample_formation", "sample_team"]
+from .kinematics import quat_from_euler
+
+__all__ = ["sample_formation", "sample_team", "reset_copy"]
 
 
 @njit(cache=True)
@@ -135,3 +137,35 @@ def sample_team(rng, batch, n, mass, inertia, amp, freq, a1, a2, bias, sigma):
                 par[b, i, 8 + c] = mag[b, i, c] if sgn[b, i, c] == 1 else -mag[b, i, c]
     sig = rng.uniform(sigma[0], sigma[1], (batch, n))
     return par, sig
+
+
+@njit(cache=True)
+def reset_copy(rng, ptr, nbr, edge, sign, radius, clearance, lo, hi, q_des, att_range, spread,
+               theta_max, speed, ang_speed, ranges, gust_on, gust_clip, x_out, par_out,
+               sigma_out, gust_out):  # fmt: skip
+    """One copy's episode draws in the order of ``TeamSimulator.reset`` (formation, team
+    parameters, gust), written into that copy's rows. ``ranges`` (8, 2): mass, inertia,
+    amplitude, frequency, a1, a2, bias, gust sigma. Returns ``(ok, p, q, v, w)``."""
+    ok, p, q, v, w = sample_formation(rng, ptr, nbr, edge, sign, radius, clearance, lo, hi,
+                                      q_des, att_range, spread, theta_max, speed,
+                                      ang_speed)  # fmt: skip
+    if not ok:
+        return ok, p, q, v, w
+    n = radius.shape[0]
+    for i in range(n):
+        x_out[i, 0:3] = p[i]
+        x_out[i, 3:7] = quat_from_euler(q[i, 0], q[i, 1], q[i, 2])
+        x_out[i, 7:10] = v[i]
+        x_out[i, 10:13] = w[i]
+    par, sig = sample_team(rng, 1, n, ranges[0], ranges[1], ranges[2], ranges[3], ranges[4],
+                           ranges[5], ranges[6], ranges[7])  # fmt: skip
+    par_out[:] = par[0]
+    sigma_out[:] = sig[0]
+    if gust_on:
+        z = rng.standard_normal((1, n, 6))
+        for i in range(n):
+            for c in range(6):
+                gust_out[i, c] = min(gust_clip, max(-gust_clip, sig[0, i] * z[0, i, c]))
+    else:
+        gust_out[:] = 0.0
+    return ok, p, q, v, w

@@ -16,6 +16,7 @@ from .controllers.gradient import pack_gains
 from .controllers.ppc import make_scratch, pack_agents, pack_edges, rho_v0_rule
 from .controllers.ppc import team_desired_velocity as _tdv
 from .dynamics import NX, TeamParameters, pack_state
+from .sampling import reset_copy
 from .scenario import InitialState, Scenario
 
 __all__ = ["TeamSimulator", "CONTROLLERS", "METHODS"]
@@ -115,8 +116,27 @@ class TeamSimulator:
         scn = self.scenario
         if not hasattr(self, "team"):
             raise RuntimeError("reset() must be called once before reset_copies()")
+        fast = scn.is_sampled
+        if fast and not hasattr(self, "_reset_args"):
+            ptr, nbr, edge, sign = scn.graph.csr
+            ranges = np.array([scn.mass, scn.inertia, scn.sinusoid_amplitude,
+                               scn.sinusoid_frequency, scn.sinusoid_a1, scn.sinusoid_a2,
+                               scn.bias, scn.gust_sigma], dtype=float)  # fmt: skip
+            self._reset_args = (
+                ptr, nbr, edge, sign, scn.radius, scn.clearance, *scn.distance_range, scn.q_des,
+                scn.attitude_range, scn.attitude_spread, math.pi / 2 - scn.singularity_margin,
+                scn.speed_range, scn.angular_speed_range, ranges, self.gust_on, scn.gust_clip,
+            )  # fmt: skip
         for b in copies:
             rng = rngs[b]
+            if fast:  # the same draws as below, in one compiled call
+                ok, p, q, v, w = reset_copy(rng, *self._reset_args, self.x[b],
+                                            self.team.params[b], self.team.gust_sigma[b],
+                                            self.gust[b])  # fmt: skip
+                if not ok:
+                    raise ValueError(f"scenario {scn.name!r}: could not sample a formation")
+                self.initial_states[b] = InitialState(p, q, v, w)
+                continue
             init = scn.sample_initial_state(rng)
             self.x[b] = pack_state(init.p, init.q, init.v, init.omega)[0]
             team = TeamParameters.sample(scn, rng, 1)
