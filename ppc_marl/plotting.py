@@ -197,7 +197,8 @@ def evaluation_figures(summary: dict, records: dict, map_rows: list, scenario, o
         plt.close(fig)
     pols = list(dict.fromkeys(r["policy"] for r in map_rows))
     if pols:
-        fig, axes = plt.subplots(1, len(pols), figsize=(3.6 * len(pols), 3.4), squeeze=False)
+        fig, axes = plt.subplots(1, len(pols), figsize=(3.4 * len(pols) + 1.2, 3.6),
+                                 squeeze=False)  # fmt: skip
         for ax, pol in zip(axes[0], pols, strict=True):
             mine = [r for r in map_rows if r["policy"] == pol]
             periods = sorted({r["control_period"] for r in mine})
@@ -209,7 +210,8 @@ def evaluation_figures(summary: dict, records: dict, map_rows: list, scenario, o
             ax.set_xticks(range(len(scales)), [f"{s:g}" for s in scales])
             ax.set_yticks(range(len(periods)), [f"{t * 1000:g}" for t in periods])
             ax.set_xlabel("disturbance scale")
-            ax.set_ylabel("control period [ms]")
+            if ax is axes[0, 0]:
+                ax.set_ylabel("control period [ms]")
             ax.set_title(pol, fontsize=9)
             for i in range(len(periods)):
                 for j in range(len(scales)):

@@ -22,7 +22,7 @@ from scipy.integrate import solve_ivp
 from . import closed_loop as cl
 from .controllers.gradient import gradient_team
 from .controllers.ppc import ppc_team, saturate
-from .dynamics import NX, rhs_team, unpack_state
+from .dynamics import NX, gust_update, rhs_team, unpack_state
 from .envelopes import rho_exp_array
 from .metrics import rollout_metrics
 from .scenario import InitialState, Scenario, load_scenario
@@ -326,8 +326,6 @@ def _run_solve_ivp(sim, controller, n_periods, noise, record_every, rtol, atol, 
         elif sol.status < 0:
             raise RuntimeError(f"solve_ivp failed at t = {t0}: {sol.message}")
         if sim.gust_on and not stopped:
-            from .dynamics import gust_update
-
             gust_update(gust, sim.team.gust_sigma[0], sim.gust_decay, noise[p0, 0],
                         sim.team.gust_clip)  # fmt: skip
         t0 = t1

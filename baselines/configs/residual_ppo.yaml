@@ -3,11 +3,13 @@
 default:
   beta: 0.1
   n_copies: 32
-  total_timesteps: 1000000
-  reward_weights: {effort: 0.5}   # the residual's job: hold the formation with less effort
+  total_timesteps: 2000000
+  # the residual's job: tighter formation errors (PPC already holds the envelopes), so the
+  # error terms are weighted up; the band bonus is off (PPC is always in the band)
+  reward_weights: {distance: 20.0, orientation: 10.0, effort: 1.0, band: 0.0}
   policy_kwargs:
     net_arch: [64, 64]
-    log_std_init: -1.5
+    log_std_init: -2.0
   hyperparameters:
     n_steps: 256
     batch_size: 4096
