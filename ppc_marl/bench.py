@@ -2,7 +2,8 @@
 
 Each figure is the best of a few repetitions after a warm-up (compile excluded),
 except the compile rows, which run in fresh subprocesses with an empty and then a warm
-numba cache.
+numba cache. Peers (PettingZoo MPE2, VMAS) are measured in fresh subprocesses of the same
+run when installed; they are never dependencies. Memory is each process's peak RSS.
 """
 
 from __future__ import annotations
@@ -129,9 +130,10 @@ def _vmas_agent_steps_per_s(copies: int, seconds: float) -> float | None:
     env = vmas.make_env("navigation", num_envs=copies, device="cpu", n_agents=4, seed=0,
                         continuous_actions=True)  # fmt: skip
     env.reset()
+    gen = torch.Generator().manual_seed(0)
 
-    def act():
-        return [env.get_random_action(a) for a in env.agents]
+    def act():  # uniform actions in the agents' [-1, 1] boxes, drawn in one tensor op each
+        return [torch.rand(copies, 2, generator=gen) * 2 - 1 for _ in env.agents]
 
     for _ in range(5):
         env.step(act())
@@ -142,11 +144,20 @@ def _vmas_agent_steps_per_s(copies: int, seconds: float) -> float | None:
     return n * copies * 4 / (time.perf_counter() - t0)
 
 
+def _in_subprocess(fn: str, *args):
+    """Run a peer's measurement in a fresh process (no thread pools of ours around)."""
+    code = f"from ppc_marl.bench import {fn}; print({fn}(*{args!r}))"
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    last = res.stdout.strip().splitlines()[-1] if res.stdout.strip() else "None"
+    return None if last == "None" else float(last)
+
+
 def _rss_mb(code: str) -> float:
-    """Peak RSS [MB] of a fresh process running ``code`` (after its imports)."""
+    """Peak RSS [MB] of a fresh process running ``code`` (VmHWM; ru_maxrss would carry
+    the parent's peak across fork + exec on Linux)."""
     prog = (
-        "import resource, numpy as np\n" + code +
-        "\nprint(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)"
+        "import numpy as np\n" + code + "\nhwm = [l for l in open('/proc/self/status') "
+        "if l.startswith('VmHWM')][0]\nprint(int(hwm.split()[1]) / 1024)"
     )  # fmt: skip
     res = subprocess.run([sys.executable, "-c", prog], capture_output=True, text=True, check=True)
     return float(res.stdout.strip().splitlines()[-1])
@@ -190,16 +201,16 @@ def run_bench(out: str | Path | None = "results/bench.json", quick: bool = False
                  agent_steps / t_b, "1/s"))  # fmt: skip
 
     per_agent = {}
-    for n, b in ((10, 100), (1000, 1)):
+    for n, periods in ((10, 2000), (1000, 100)):
         tree = random_tree_scenario(n, seed=1)
 
-        def run(tree=tree, b=b):
-            sim = TeamSimulator(tree, b)
+        def run(tree=tree, periods=periods):
+            sim = TeamSimulator(tree, 1)  # one team, serial kernel
             rng = np.random.default_rng(0)
             sim.reset(rng)
-            sim.advance(100, sim.draw_noise(rng, 100), "ppc", "zoh")
+            sim.advance(periods, sim.draw_noise(rng, periods), "ppc", "zoh")
 
-        per_agent[n] = _best(run, repeat) / (100 * n * b)
+        per_agent[n] = _best(run, repeat) / (periods * n)
         rows.append((f"random tree N={n}: time per agent-step (PPC zoh)", per_agent[n] * 1e6, "us"))
     res["per_agent_step_s"] = {str(k): v for k, v in per_agent.items()}
     res["n1000_over_n10"] = per_agent[1000] / per_agent[10]
@@ -207,7 +218,7 @@ def run_bench(out: str | Path | None = "results/bench.json", quick: bool = False
 
     secs = 1.0 if quick else 3.0
     env_sps = _env_steps_per_s(secs)
-    mpe = _mpe2_steps_per_s(secs)
+    mpe = _in_subprocess("_mpe2_steps_per_s", secs)
     res["env_steps_per_s"] = {"ppc_marl_default_ppc": env_sps, "mpe2_simple_spread_n3": mpe}
     rows.append(("ParallelEnv default, PPC acting: env-steps/s", env_sps, "1/s"))
     if mpe:
@@ -216,7 +227,7 @@ def run_bench(out: str | Path | None = "results/bench.json", quick: bool = False
     copies = 256 if quick else 1024
     vec_rand = _vec_agent_steps_per_s(copies, secs, "random")
     vec_ppc = _vec_agent_steps_per_s(copies, secs, "ppc")
-    vmas_sps = _vmas_agent_steps_per_s(copies, secs)
+    vmas_sps = _in_subprocess("_vmas_agent_steps_per_s", copies, secs)
     res["vec_agent_steps_per_s"] = {"copies": copies, "random": vec_rand, "ppc": vec_ppc,
                                     "vmas_navigation_4_agents": vmas_sps}  # fmt: skip
     rows.append((f"SharedPolicyVecEnv {copies} x 4, random actions: agent-steps/s", vec_rand,
