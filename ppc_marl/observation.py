@@ -43,8 +43,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from .controllers.ppc import team_errors
 from .envelopes import rho_exp, rho_p_normalized
-from .kinematics import euler_from_quat, wrap_angle
 
 __all__ = ["ObservationLayout", "OWN_FIELDS", "SLOT_FIELDS", "build_observations"]
 
@@ -170,19 +170,7 @@ def build_observations(
         for k in range(m):
             rho_p[k] = rho_p_normalized(tb, edge_f[k, 3], edge_f[k, 1], edge_f[k, 2], edge_f[k, 4])
             rho_q[k] = rho_exp(tb, edge_f[k, 5], edge_f[k, 6], edge_f[k, 7])
-        for i in range(n):
-            euler[i, 0], euler[i, 1], euler[i, 2] = euler_from_quat(
-                xb[i, 3], xb[i, 4], xb[i, 5], xb[i, 6]
-            )
-        for k in range(m):
-            a, c = edges[k, 0], edges[k, 1]
-            d2 = 0.0
-            for j in range(3):
-                dd = xb[a, j] - xb[c, j]
-                d2 += dd * dd
-            e_p[k] = d2 - edge_f[k, 0]
-            for j in range(3):
-                e_q[k, j] = wrap_angle(euler[a, j] - euler[c, j] - edge_f[k, 8 + j])
+        team_errors(xb, edges, edge_f, euler, e_p, e_q)
         for i in range(n):
             o = out[b, i]
             o[:] = 0.0

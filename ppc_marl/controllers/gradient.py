@@ -17,7 +17,7 @@ import numpy as np
 from numba import njit
 
 from ..kinematics import jq_inv
-from .ppc import team_errors
+from .ppc import gather_neighbours, team_errors
 
 __all__ = ["GRADIENT_DEFAULTS", "pack_gains", "gradient_agent_law", "gradient_team"]
 
@@ -96,15 +96,9 @@ def gradient_team(
     d2 = scratch[base + 2 * kmax : base + 3 * kmax, 0]
     v = np.empty(6)
     for i in range(n):
-        ns = ptr[i + 1] - ptr[i]
+        ns = gather_neighbours(x, i, ptr, nbr, edg, sgn, e_q, rel_p, eq_seen)
         for s in range(ns):
-            idx = ptr[i] + s
-            j = nbr[idx]
-            k = edg[idx]
-            for c in range(3):
-                rel_p[s, c] = x[i, c] - x[j, c]
-                eq_seen[s, c] = sgn[idx] * e_q[k, c]
-            d2[s] = edge_f[k, 0]
+            d2[s] = edge_f[edg[ptr[i] + s], 0]
         for c in range(3):
             v[c] = x[i, 7 + c]
             v[3 + c] = x[i, 10 + c]

@@ -195,6 +195,21 @@ def team_errors(
 
 
 @njit(cache=True)
+def gather_neighbours(x, i, ptr, nbr, edg, sgn, e_q, rel_p, eq_seen) -> int:
+    """Agent ``i``'s local view of its slots: ``rel_p[s] = p_i - p_j`` and
+    ``eq_seen[s] = D_ik e_q,k``, in incident-edge order; returns the slot count."""
+    ns = ptr[i + 1] - ptr[i]
+    for s in range(ns):
+        idx = ptr[i] + s
+        j = nbr[idx]
+        k = edg[idx]
+        for c in range(3):
+            rel_p[s, c] = x[i, c] - x[j, c]
+            eq_seen[s, c] = sgn[idx] * e_q[k, c]
+    return ns
+
+
+@njit(cache=True)
 def team_errors_batch(x, edges, edge_f, e_p, e_q):
     """:func:`team_errors` for B copies: x (B, N, NX) -> e_p (B, M), e_q (B, M, 3)."""
     euler = np.empty((x.shape[1], 3))
@@ -238,14 +253,9 @@ def team_desired_velocity(
     eq_seen = scratch[base + kmax : base + 2 * kmax, 0:3]
     loc = scratch[base + 2 * kmax : base + 3 * kmax, :]
     for i in range(n):
-        ns = ptr[i + 1] - ptr[i]
+        ns = gather_neighbours(x, i, ptr, nbr, edg, sgn, e_q, rel_p, eq_seen)
         for s in range(ns):
-            idx = ptr[i] + s
-            j = nbr[idx]
-            k = edg[idx]
-            for c in range(3):
-                rel_p[s, c] = x[i, c] - x[j, c]
-                eq_seen[s, c] = sgn[idx] * e_q[k, c]
+            k = edg[ptr[i] + s]
             loc[s, 0] = e_p[k]
             loc[s, 1] = edge_f[k, 1]
             loc[s, 2] = edge_f[k, 2]
