@@ -97,11 +97,11 @@ def _mpe2_steps_per_s(seconds: float) -> float | None:
     return n / (time.perf_counter() - t0)
 
 
-def _vec_agent_steps_per_s(copies: int, seconds: float, policy: str) -> float:
+def _vec_agent_steps_per_s(copies: int, seconds: float, policy: str, **env_kwargs) -> float:
     from .policies import PPCPolicy
     from .vec_env import SharedPolicyVecEnv
 
-    venv = SharedPolicyVecEnv("default", n_copies=copies, seed=0)
+    venv = SharedPolicyVecEnv("default", n_copies=copies, seed=0, **env_kwargs)
     obs = venv.reset()
     rng = np.random.default_rng(0)
     ppc = PPCPolicy(venv) if policy == "ppc" else None
@@ -227,16 +227,23 @@ def run_bench(out: str | Path | None = "results/bench.json", quick: bool = False
     copies = 256 if quick else 1024
     vec_rand = _vec_agent_steps_per_s(copies, secs, "random")
     vec_ppc = _vec_agent_steps_per_s(copies, secs, "ppc")
+    # VMAS's loop never resets; the same here: no early termination, no resets
+    vec_noterm = _vec_agent_steps_per_s(copies, secs, "random", terminate_on=())
     vmas_sps = _in_subprocess("_vmas_agent_steps_per_s", copies, secs)
     res["vec_agent_steps_per_s"] = {"copies": copies, "random": vec_rand, "ppc": vec_ppc,
+                                    "random_no_termination": vec_noterm,
                                     "vmas_navigation_4_agents": vmas_sps}  # fmt: skip
     rows.append((f"SharedPolicyVecEnv {copies} x 4, random actions: agent-steps/s", vec_rand,
                  "1/s"))  # fmt: skip
     rows.append((f"SharedPolicyVecEnv {copies} x 4, PPC actions: agent-steps/s", vec_ppc, "1/s"))
+    rows.append((f"SharedPolicyVecEnv {copies} x 4, random, no termination: agent-steps/s",
+                 vec_noterm, "1/s"))  # fmt: skip
     if vmas_sps:
         rows.append((f"VMAS navigation 4 agents, {copies} envs, CPU: agent-steps/s", vmas_sps,
                      "1/s"))  # fmt: skip
         rows.append(("ratio ppc_marl (random) / VMAS", vec_rand / vmas_sps, "x"))
+        rows.append(("ratio ppc_marl (random, no termination) / VMAS", vec_noterm / vmas_sps,
+                     "x"))  # fmt: skip
     mem_vec = _rss_mb(
         "import ppc_marl\nv = ppc_marl.SharedPolicyVecEnv('default', n_copies=1024, seed=0)\n"
         "o = v.reset()\nfor _ in range(20): v.step(np.zeros((v.num_envs, 6), np.float32))"
