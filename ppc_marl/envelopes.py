@@ -1,6 +1,7 @@
 """Performance functions, normalized errors and transformed errors (paper Sec. 4.2-4.3).
 
-Edge errors (``eq:e_p_k_deriv`` ff., with the sign fixed as in PAPER-NOTES 1)::
+Edge errors (``eq:e_p_k_deriv`` ff.; the sign of ``e_q`` is the one under which
+``e_dot = Fbar Dbar^T J v`` holds, ``q_l - q_m``, not the problem statement's ``q_m - q_l``)::
 
     e_p,k = ||p_l - p_m||^2 - d_k^2                 [m^2]
     e_q,k = wrap(q_l - q_m - q_des,k)               [rad], wrapped to (-pi, pi]

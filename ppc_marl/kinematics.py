@@ -1,6 +1,6 @@
 """Attitude kinematics: ZYX Euler angles, the paper's ``J_q`` and unit quaternions.
 
-Conventions (one source of truth, see DESIGN.md):
+Conventions (one source of truth for the whole package):
 
 * ``q = (phi, theta, psi)`` are ZYX Euler angles, ``R = Rz(psi) Ry(theta) Rx(phi)``
   maps body-frame vectors to the inertial frame.

@@ -6,7 +6,7 @@ position ``p_i - p_j``, the edge's orientation error as seen from ``i`` and the 
 design parameters (``d_k``, ``C_col``, ``C_con`` and the envelope values). Nothing else:
 no mass, inertia, disturbance or other agent's velocity.
 
-Step I (``eq:vel_i_des``, in the incidence-correct form of PAPER-NOTES 2-3)::
+Step I (``eq:vel_i_des``, with the incidence signs and the factor 2 of ``eq:vel_des``)::
 
     pdot_des,i  = -sum_j 2 (r_p eps_p / rho_p)_k (p_i - p_j)
     omega_des,i = -J_q^{-1}(q_i) sum_j D_ik (r_q eps_q / rho_q)_k
