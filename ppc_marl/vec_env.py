@@ -32,7 +32,10 @@ from .observation import build_observations
 from .scenario import Scenario
 from .simulator import TeamSimulator
 
-__all__ = ["SharedPolicyVecEnv"]
+__all__ = ["SharedPolicyVecEnv", "NOISE_BLOCK"]
+
+#: Control periods of gust noise drawn per copy at once.
+NOISE_BLOCK = 32
 
 
 class SharedPolicyVecEnv(VecEnv):
@@ -78,6 +81,12 @@ class SharedPolicyVecEnv(VecEnv):
             [seed + b for b in range(self.n_copies)] if seed is not None else [None] * self.n_copies
         )
         self._rngs = [np.random.default_rng(s) for s in self._copy_seeds]
+        # gust noise is drawn per copy in blocks of NOISE_BLOCK periods (one Python call
+        # per copy every NOISE_BLOCK steps); at a reset the copy's generator is rewound to
+        # just after the rows it used, so its stream is exactly the one-env stream
+        self._nbuf = np.zeros((self.n_copies, NOISE_BLOCK, t.scenario.n_agents, 6))
+        self._nused = np.full(self.n_copies, NOISE_BLOCK)
+        self._nstate: list = [None] * self.n_copies
         self._low = t._low
         self._high = t._high
         self._limit = t.action_scale_is_limit
@@ -102,8 +111,12 @@ class SharedPolicyVecEnv(VecEnv):
 
     def reset(self):
         for b, s in enumerate(self._copy_seeds):
-            if s is not None:
+            if s is None:
+                self._rewind_noise([b])  # a continuing generator: back to its used rows
+            else:
                 self._rngs[b] = np.random.default_rng(s)
+                self._nstate[b] = None
+                self._nused[b] = NOISE_BLOCK
         self._copy_seeds = [None] * self.n_copies
         if not self._started:
             # allocate with a throwaway generator; every copy is then reset from its own
@@ -208,6 +221,7 @@ class SharedPolicyVecEnv(VecEnv):
                 }
         if len(finished):
             if self.autoreset:
+                self._rewind_noise(finished)
                 self.sim.reset_copies(finished, self._rngs)
                 fresh = self._observe()
                 rows = np.concatenate([np.arange(b * n, b * n + n) for b in finished])
@@ -218,13 +232,27 @@ class SharedPolicyVecEnv(VecEnv):
         return obs, rewards.reshape(-1).astype(np.float32), dones, infos
 
     def _draw_noise(self) -> np.ndarray:
-        sim = self.sim
-        if not sim.gust_on:
+        """This period's gust noise (1, B, N, 6), row ``k`` of each copy's own stream."""
+        if not self.sim.gust_on:
             return np.zeros((1, 1, 1, 6))
-        noise = np.empty((1, self.n_copies, self.n_agents, 6))
-        for b, rng in enumerate(self._rngs):
-            noise[0, b] = rng.standard_normal((self.n_agents, 6))
+        for b in np.flatnonzero(self._nused >= NOISE_BLOCK):
+            rng = self._rngs[b]
+            self._nstate[b] = rng.bit_generator.state
+            self._nbuf[b] = rng.standard_normal((NOISE_BLOCK, self.n_agents, 6))
+            self._nused[b] = 0
+        noise = self._nbuf[np.arange(self.n_copies), self._nused][None]
+        self._nused += 1
         return noise
+
+    def _rewind_noise(self, copies) -> None:
+        """Put each copy's generator just after the noise rows it actually used."""
+        for b in copies:
+            if self._nstate[b] is not None and self._nused[b] < NOISE_BLOCK:
+                rng = self._rngs[b]
+                rng.bit_generator.state = self._nstate[b]
+                rng.standard_normal((int(self._nused[b]), self.n_agents, 6))
+            self._nstate[b] = None
+            self._nused[b] = NOISE_BLOCK
 
     def close(self) -> None:
         self.template.close()

@@ -330,3 +330,21 @@ def test_without_autoreset_a_finished_copy_stays_frozen():
         np.testing.assert_array_equal(obs[rows(torn)], obs_end)
         assert not np.array_equal(x[1:], run[k - 1][4][1:])  # the others go on
         assert "terminal_observation" not in infos[torn * N]
+
+
+def test_unseeded_reset_continues_each_copys_stream_like_the_single_env():
+    # gust noise is drawn in blocks; a reset must rewind each generator to the rows used
+    venv = SharedPolicyVecEnv("default", n_copies=3, seed=5)
+    env = ppc_marl.parallel_env("default")
+    obs = venv.reset()
+    obs1, _ = env.reset(seed=6)  # copy 1
+    pol, pol1 = ppc_marl.PPCPolicy(venv), ppc_marl.PPCPolicy(env)
+    for _ in range(40):  # not a multiple of the noise block
+        obs, *_ = venv.step(pol.predict(obs)[0])
+        obs1, *_ = env.step(pol1.act(obs1))
+    obs = venv.reset()
+    obs1, _ = env.reset()
+    for _ in range(50):
+        np.testing.assert_array_equal(obs[4:8], np.stack([obs1[a] for a in env.possible_agents]))
+        obs, *_ = venv.step(pol.predict(obs)[0])
+        obs1, *_ = env.step(pol1.act(obs1))
