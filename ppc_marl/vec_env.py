@@ -35,7 +35,7 @@ from .simulator import TeamSimulator
 __all__ = ["SharedPolicyVecEnv", "NOISE_BLOCK"]
 
 #: Control periods of gust noise drawn per copy at once.
-NOISE_BLOCK = 32
+NOISE_BLOCK = 16
 
 
 class SharedPolicyVecEnv(VecEnv):
