@@ -1,5 +1,5 @@
-"""The ``ppc-marl`` command: ``evaluate``, ``paper``, ``train``, ``simulate``, ``check``,
-``bench``, ``scenarios``."""
+"""The ``ppc-marl`` command: ``evaluate``, ``paper``, ``train``, ``simulate``, ``render``,
+``check``, ``bench``, ``scenarios``."""
 
 from __future__ import annotations
 
@@ -135,6 +135,32 @@ def cmd_train(args) -> int:
     return train_main(rest)
 
 
+def cmd_render(args) -> int:
+    from PIL import Image
+
+    from .env import parallel_env
+    from .policies import GradientPolicy, PPCPolicy, RandomPolicy, ZeroPolicy
+
+    env = parallel_env(args.scenario, render_mode="rgb_array")
+    policy = {"ppc": PPCPolicy, "gradient": GradientPolicy, "zero": ZeroPolicy,
+              "random": RandomPolicy}[args.policy](env)  # fmt: skip
+    obs, _ = env.reset(seed=args.seed)
+    frames = [Image.fromarray(env.render())]
+    step = 0
+    while env.agents and step < args.steps:
+        obs, *_ = env.step(policy.act(obs))
+        step += 1
+        if step % args.every == 0 or not env.agents:
+            frames.append(Image.fromarray(env.render()))
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    ms = int(1000 * env.scenario.control_period * args.every)
+    frames[0].save(out, save_all=True, append_images=frames[1:], duration=ms, loop=0)
+    print(f"wrote {out}: {len(frames)} frames, {step} steps of {env.scenario.name} "
+          f"({args.policy}, seed {args.seed})")  # fmt: skip
+    return 0
+
+
 def cmd_scenarios(args) -> int:
     from .scenario import load_scenario, scenario_names
 
@@ -227,6 +253,15 @@ def main(argv: list[str] | None = None) -> int:
     st.add_argument("--configs", default="baselines/configs")
     st.add_argument("--resume", default=None)
     st.set_defaults(func=cmd_train)
+
+    sr = sub.add_parser("render", help="an animated GIF of one episode")
+    sr.add_argument("scenario", nargs="?", default="default")
+    sr.add_argument("--policy", default="ppc", choices=["ppc", "gradient", "zero", "random"])
+    sr.add_argument("--seed", type=int, default=0)
+    sr.add_argument("--steps", type=int, default=250, help="env steps to run at most")
+    sr.add_argument("--every", type=int, default=5, help="render every this many steps")
+    sr.add_argument("--out", default="results/render.gif")
+    sr.set_defaults(func=cmd_render)
 
     sl = sub.add_parser("scenarios", help="list the shipped scenarios")
     sl.set_defaults(func=cmd_scenarios)

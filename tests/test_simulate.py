@@ -175,3 +175,15 @@ def test_cli_paper_writes_figures_and_csv(tmp_path, capsys):
         "metrics.json",
     ):
         assert (tmp_path / f).stat().st_size > 1000 or f == "metrics.json"
+
+
+def test_cli_render_writes_an_animated_gif(tmp_path):
+    from PIL import Image
+
+    out = tmp_path / "episode.gif"
+    rc = cli_main(["render", "default", "--steps", "20", "--every", "10", "--out", str(out)])
+    assert rc == 0
+    im = Image.open(out)
+    # the reset frame, then one every 10 steps
+    assert im.n_frames == 3
+    assert im.size == (480, 480)

@@ -3,7 +3,7 @@
 default:
   total_timesteps: 50000
   policy_kwargs:
-    net_arch: [256, 256]
+    net_arch: [64, 64]           # small: the shipped model stays well under a few MB
   hyperparameters:
     learning_rate: 0.0003
     buffer_size: 200000
