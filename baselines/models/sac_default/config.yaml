@@ -5,8 +5,8 @@ seed: 0
 total_timesteps: 50000
 policy_kwargs:
   net_arch:
-  - 256
-  - 256
+  - 64
+  - 64
 hyperparameters:
   learning_rate: 0.0003
   buffer_size: 200000
@@ -17,5 +17,5 @@ hyperparameters:
   train_freq: 1
   gradient_steps: 1
 trained_timesteps: 50000
-wall_seconds: 626.5
+wall_seconds: 401.8
 command: train.py sac --name sac_default --runs runs --no-progress
