@@ -17,6 +17,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from rotations import rx, ry, rz
 from scipy.integrate import solve_ivp
 
 from ppc_marl.dynamics import (
@@ -38,21 +39,6 @@ G = 9.81
 
 
 # ----------------------------------------------------------------------------- references
-def rx(a):
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def ry(a):
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-def rz(a):
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 AXIS_ROT = (rx, ry, rz)
 
 

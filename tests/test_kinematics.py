@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from rotations import rx, ry, rz
 from scipy.linalg import expm
 
 from ppc_marl.kinematics import (
@@ -34,21 +35,6 @@ PI = math.pi
 
 
 # ----------------------------------------------------------------------------- references
-def rx(a):
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def ry(a):
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-def rz(a):
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 def r_zyx(phi, theta, psi):
     """Independent ``Rz(psi) Ry(theta) Rx(phi)``."""
     return rz(psi) @ ry(theta) @ rx(phi)
