@@ -304,7 +304,6 @@ class FormationParallelEnv(ParallelEnv):
         sing_before = sim.stats[0, STAT_SING_STEPS]
         sim.min_mp.fill(np.inf)
         sim.min_mq.fill(np.inf)
-        sim.min_mv.fill(np.inf)
         sim.min_d2.fill(np.inf)
         sim.max_d2.fill(-np.inf)
         noise = sim.draw_noise(self._rng, 1)

@@ -23,41 +23,43 @@ def _edge_label(roll, k: int) -> str:
     return f"edge {k} ({a}-{b})"
 
 
-def plot_distance_errors(roll):
-    """Fig. 2: ``e_p,k(t)`` between ``-C_col rho_p`` and ``C_con rho_p`` [m^2]."""
+def _per_edge_figure(roll, draw, ylabel: str, title: str, ncol: int):
+    """One row per edge; ``draw(ax, k)`` plots edge ``k``."""
     m = roll.scenario.n_edges
     fig, axes = plt.subplots(m, 1, figsize=(7, 1.9 * m + 0.6), sharex=True, squeeze=False)
     for k, a in enumerate(axes[:, 0]):
+        draw(a, k)
+        a.set_ylabel(ylabel)
+        a.set_title(_edge_label(roll, k), fontsize=9, loc="left")
+        a.grid(alpha=0.3)
+    axes[0, 0].legend(loc="upper right", fontsize=8, ncol=ncol)
+    axes[-1, 0].set_xlabel("t [s]")
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def plot_distance_errors(roll):
+    """Fig. 2: ``e_p,k(t)`` between ``-C_col rho_p`` and ``C_con rho_p`` [m^2]."""
+
+    def draw(a, k):
         a.plot(roll.t, roll.e_p[:, k], color="C0", lw=1.4, label=r"$e^p_k$")
         a.plot(roll.t, roll.upper_p[:, k], "r--", lw=1, label=r"$C_{con}\rho^p_k$")
         a.plot(roll.t, roll.lower_p[:, k], "k--", lw=1, label=r"$-C_{col}\rho^p_k$")
-        a.set_ylabel(r"[m$^2$]")
-        a.set_title(_edge_label(roll, k), fontsize=9, loc="left")
-        a.grid(alpha=0.3)
-    axes[0, 0].legend(loc="upper right", fontsize=8, ncol=3)
-    axes[-1, 0].set_xlabel("t [s]")
-    fig.suptitle("Distance errors and their envelopes")
-    fig.tight_layout()
-    return fig
+
+    return _per_edge_figure(roll, draw, r"[m$^2$]", "Distance errors and their envelopes", 3)
 
 
 def plot_orientation_errors(roll):
     """Fig. 3: ``e^q_k,n(t)`` within ``+-rho_q,k`` [rad]."""
-    m = roll.scenario.n_edges
-    fig, axes = plt.subplots(m, 1, figsize=(7, 1.9 * m + 0.6), sharex=True, squeeze=False)
-    for k, a in enumerate(axes[:, 0]):
+
+    def draw(a, k):
         for n in range(3):
             a.plot(roll.t, roll.e_q[:, k, n], lw=1.3, label=_COMP_Q[n])
         a.plot(roll.t, roll.rho_q[:, k], "k--", lw=1, label=r"$\pm\rho^q_k$")
         a.plot(roll.t, -roll.rho_q[:, k], "k--", lw=1)
-        a.set_ylabel("[rad]")
-        a.set_title(_edge_label(roll, k), fontsize=9, loc="left")
-        a.grid(alpha=0.3)
-    axes[0, 0].legend(loc="upper right", fontsize=8, ncol=4)
-    axes[-1, 0].set_xlabel("t [s]")
-    fig.suptitle("Orientation errors and their envelopes")
-    fig.tight_layout()
-    return fig
+
+    return _per_edge_figure(roll, draw, "[rad]", "Orientation errors and their envelopes", 4)
 
 
 def plot_distances(roll):

@@ -162,7 +162,7 @@ class SharedPolicyVecEnv(VecEnv):
         clipped[frozen] = 0.0
         u = clipped * self.action_scale
         sing_before = sim.stats[:, STAT_SING_STEPS].copy()
-        for arr, val in ((sim.min_mp, np.inf), (sim.min_mq, np.inf), (sim.min_mv, np.inf),
+        for arr, val in ((sim.min_mp, np.inf), (sim.min_mq, np.inf),
                          (sim.min_d2, np.inf), (sim.max_d2, -np.inf)):  # fmt: skip
             arr.fill(val)
         noise = self._draw_noise()

@@ -17,7 +17,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from rotations import rx, ry, rz
+from rotations import hamilton, quat_matrix, r_zyx, rx, ry, rz
 from scipy.integrate import solve_ivp
 
 from ppc_marl.dynamics import (
@@ -40,34 +40,6 @@ G = 9.81
 
 # ----------------------------------------------------------------------------- references
 AXIS_ROT = (rx, ry, rz)
-
-
-def r_zyx(phi, theta, psi):
-    return rz(psi) @ ry(theta) @ rx(phi)
-
-
-def quat_matrix(q):
-    w, x, y, z = q
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-def hamilton(a, b):
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return np.array(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ]
-    )
 
 
 def quat_ref(phi, theta, psi):

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from rotations import rx, ry, rz
+from rotations import hamilton, quat_matrix, r_zyx
 from scipy.linalg import expm
 
 from ppc_marl.kinematics import (
@@ -35,9 +35,6 @@ PI = math.pi
 
 
 # ----------------------------------------------------------------------------- references
-def r_zyx(phi, theta, psi):
-    """Independent ``Rz(psi) Ry(theta) Rx(phi)``."""
-    return rz(psi) @ ry(theta) @ rx(phi)
 
 
 def skew(w):
@@ -46,18 +43,6 @@ def skew(w):
 
 def vee(s):
     return np.array([s[2, 1] - s[1, 2], s[0, 2] - s[2, 0], s[1, 0] - s[0, 1]]) / 2.0
-
-
-def quat_matrix(q):
-    """Rotation matrix of a unit quaternion (w, x, y, z): the textbook formula."""
-    w, x, y, z = q
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
 
 
 def matrix_quat(r):
@@ -216,19 +201,6 @@ def test_euler_from_quat_represents_the_attitude_at_gimbal_lock(theta):
         assert e[1] == pytest.approx(theta, abs=1e-6)
         worst = max(worst, np.abs(r_zyx(*e) - quat_matrix(q)).max())
     assert worst < 1e-6, f"Euler angles at gimbal lock off by {worst:.3g} in R"
-
-
-def hamilton(a, b):
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return np.array(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ]
-    )
 
 
 def test_quat_derivative_matches_rotation_at_constant_body_rate():
