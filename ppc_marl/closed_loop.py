@@ -22,7 +22,7 @@ from numba import njit, prange
 
 from .controllers.gradient import gradient_team
 from .controllers.ppc import ppc_team, saturate, team_desired_velocity, team_errors
-from .dynamics import NX, gust_update, normalize_quaternions, rhs_team
+from .dynamics import NX, gust_update, normalize_quaternions, rhs_team_at, sinusoid_amplitudes
 from .envelopes import margin_dist, margin_sym, rho_exp, rho_p_normalized
 
 CONTINUOUS, ZOH = 0, 1
@@ -213,47 +213,163 @@ def _finite(xb):
 
 
 @njit(cache=True)
+def make_work(n: int, m: int, kmax: int):
+    """Work arrays of :func:`advance_copy` for an N-agent, M-edge team (reused per copy)."""
+    return (
+        np.zeros((n + m + 3 * kmax, 6)),  # 0 controller scratch
+        np.zeros((n, 6)),  # 1 v_des
+        np.zeros((n, 6)),  # 2 u
+        np.zeros(m),  # 3 e_p
+        np.zeros((m, 3)),  # 4 e_q
+        np.zeros((n, 3)),  # 5 Euler angles of the state (from the bookkeeping)
+        np.zeros((n, NX)),  # 6 k1
+        np.zeros((n, NX)),  # 7 k2
+        np.zeros((n, NX)),  # 8 k3
+        np.zeros((n, NX)),  # 9 k4
+        np.zeros((n, NX)),  # 10 stage point
+        np.zeros(3),  # 11 dummy counters
+        np.zeros(3),  # 12 counters
+        np.zeros(n),  # 13 sinusoid factor at the step start
+        np.zeros(n),  # 14 ... at the midpoint
+        np.zeros(n),  # 15 ... at the step end
+    )
+
+
+@njit(cache=True)
+def max_degree(ptr) -> int:
+    kmax = 1
+    for i in range(ptr.shape[0] - 1):
+        kmax = max(kmax, ptr[i + 1] - ptr[i])
+    return kmax
+
+
+@njit(cache=True)
+def advance_copy(
+    work, xb, t0b, n_periods, substeps, dt, mode, ctrl, edges, edge_f, ptr, nbr, edg, sgn,
+    agent_f, rho_v0b, gains, u_max, u_ext_b, parb, gustb, sigmab, gust_decay, gust_clip,
+    noise_b, gravity, d_col2, d_con2, theta_max, rec_every, rec_x_b, rec_u_b, sb, min_mp_b,
+    min_mq_b, min_mv_b, min_d2_b, max_d2_b, track_initial, track_velocity,
+) -> bool:  # fmt: skip
+    """One copy of :func:`run_closed_loop` (its per-copy slices, ``_b``); returns
+    whether the copy is still finite. Physics step ``j`` of the call spans
+    ``[t0b + j dt, t0b + (j + 1) dt]``."""
+    scratch, vdes, u, e_p, e_q, euler, k1, k2, k3, k4, xs = work[:11]
+    dummy, counters, amp0, amp_mid, amp1 = work[11:]
+    n = xb.shape[0]
+    n_rec = rec_x_b.shape[0]
+    cont = mode == 0
+    have_euler = False  # euler[] holds the angles of xb (set by the bookkeeping)
+    if track_initial:
+        _track(xb, t0b, edges, edge_f, ptr, nbr, edg, sgn, agent_f, rho_v0b, scratch, vdes, e_p,
+               e_q, euler, d_col2, d_con2, theta_max, min_mp_b, min_mq_b, min_mv_b, min_d2_b,
+               max_d2_b, sb, dummy, track_velocity)  # fmt: skip
+        have_euler = True
+    sinusoid_amplitudes(parb, t0b, amp0)
+    alive = True
+    for p in range(n_periods):
+        tp = t0b + (p * substeps) * dt
+        if alive:
+            if ctrl == 3:
+                u[:, :] = u_ext_b[p]
+                nsat = saturate(u, u_max)
+                sb[STAT_SAT] += nsat
+                sb[STAT_EVALS] += 1
+                if nsat > 0:
+                    sb[STAT_SAT_EVALS] += 1
+            else:
+                _control_counted(ctrl, xb, tp, edges, edge_f, ptr, nbr, edg, sgn, agent_f,
+                                 rho_v0b, gains, scratch, vdes, u, counters, u_max,
+                                 sb)  # fmt: skip
+        if rec_every > 0 and p % rec_every == 0:
+            r = p // rec_every
+            if r < n_rec:
+                if alive:
+                    rec_x_b[r] = xb
+                    rec_u_b[r] = u
+                else:
+                    rec_x_b[r] = np.nan
+                    rec_u_b[r] = np.nan
+        if not alive:
+            continue
+        for s in range(substeps):
+            j = p * substeps + s
+            t = t0b + j * dt
+            t_mid = t + 0.5 * dt
+            t_end = t0b + (j + 1) * dt
+            # CONTINUOUS: RK4 on the closed-loop ODE, the controller at every stage;
+            # ZOH: the period's action held through all four stages
+            if cont and s > 0:
+                _control_counted(ctrl, xb, t, edges, edge_f, ptr, nbr, edg, sgn, agent_f,
+                                 rho_v0b, gains, scratch, vdes, u, counters, u_max,
+                                 sb)  # fmt: skip
+            u2 = 0.0
+            for i in range(n):
+                for c in range(6):
+                    u2 += u[i, c] * u[i, c]
+            sb[STAT_U2] += u2 * dt
+            sinusoid_amplitudes(parb, t_mid, amp_mid)
+            sinusoid_amplitudes(parb, t_end, amp1)
+            rhs_team_at(xb, u, amp0, euler, have_euler, parb, gustb, gravity, k1)
+            _stage(xs, xb, 0.5 * dt, k1)
+            if cont:
+                _control(ctrl, xs, t_mid, edges, edge_f, ptr, nbr, edg, sgn, agent_f, rho_v0b,
+                         gains, scratch, vdes, u, counters)  # fmt: skip
+                saturate(u, u_max)
+            rhs_team_at(xs, u, amp_mid, euler, False, parb, gustb, gravity, k2)
+            _stage(xs, xb, 0.5 * dt, k2)
+            if cont:
+                _control(ctrl, xs, t_mid, edges, edge_f, ptr, nbr, edg, sgn, agent_f, rho_v0b,
+                         gains, scratch, vdes, u, counters)  # fmt: skip
+                saturate(u, u_max)
+            rhs_team_at(xs, u, amp_mid, euler, False, parb, gustb, gravity, k3)
+            _stage(xs, xb, dt, k3)
+            if cont:
+                _control(ctrl, xs, t_end, edges, edge_f, ptr, nbr, edg, sgn, agent_f, rho_v0b,
+                         gains, scratch, vdes, u, counters)  # fmt: skip
+                saturate(u, u_max)
+            rhs_team_at(xs, u, amp1, euler, False, parb, gustb, gravity, k4)
+            for i in range(n):
+                for c in range(NX):
+                    xb[i, c] += dt / 6.0 * (k1[i, c] + 2.0 * k2[i, c] + 2.0 * k3[i, c] + k4[i, c])
+            normalize_quaternions(xb)
+            amp0[:] = amp1
+            sb[STAT_STEPS] += 1
+            if not _finite(xb):
+                sb[STAT_DIVERGED] = 1.0
+                alive = False
+                break
+            _track(xb, t_end, edges, edge_f, ptr, nbr, edg, sgn, agent_f, rho_v0b, scratch, vdes,
+                   e_p, e_q, euler, d_col2, d_con2, theta_max, min_mp_b, min_mq_b, min_mv_b,
+                   min_d2_b, max_d2_b, sb, dummy, track_velocity)  # fmt: skip
+            have_euler = True
+        if alive and gust_decay >= 0.0:
+            gust_update(gustb, sigmab, gust_decay, noise_b[p], gust_clip)
+    if rec_every > 0:
+        r = (n_periods + rec_every - 1) // rec_every
+        if r < n_rec:
+            if alive:
+                rec_x_b[r] = xb
+                if ctrl == 3:
+                    rec_u_b[r] = np.nan
+                else:
+                    _control(ctrl, xb, t0b + (n_periods * substeps) * dt, edges, edge_f, ptr,
+                             nbr, edg, sgn, agent_f, rho_v0b, gains, scratch, vdes, u,
+                             counters)  # fmt: skip
+                    saturate(u, u_max)
+                    rec_u_b[r] = u
+            else:
+                rec_x_b[r] = np.nan
+                rec_u_b[r] = np.nan
+    return alive
+
+
+@njit(cache=True)
 def run_closed_loop(
-    x,
-    t0,
-    n_periods,
-    substeps,
-    dt,
-    mode,
-    ctrl,
-    edges,
-    edge_f,
-    ptr,
-    nbr,
-    edg,
-    sgn,
-    agent_f,
-    rho_v0,
-    gains,
-    u_max,
-    u_ext,
-    par,
-    gust,
-    gust_sigma,
-    gust_decay,
-    gust_clip,
-    noise,
-    gravity,
-    d_col2,
-    d_con2,
-    theta_max,
-    rec_every,
-    rec_x,
-    rec_u,
-    stats,
-    min_mp,
-    min_mq,
-    min_mv,
-    min_d2,
-    max_d2,
-    track_initial,
-    track_velocity,
-):
+    x, t0, n_periods, substeps, dt, mode, ctrl, edges, edge_f, ptr, nbr, edg, sgn, agent_f,
+    rho_v0, gains, u_max, u_ext, par, gust, gust_sigma, gust_decay, gust_clip, noise, gravity,
+    d_col2, d_con2, theta_max, rec_every, rec_x, rec_u, stats, min_mp, min_mq, min_mv, min_d2,
+    max_d2, track_initial, track_velocity,
+):  # fmt: skip
     """Advance B copies by ``n_periods`` control periods (in place).
 
     Parameters
@@ -271,180 +387,23 @@ def run_closed_loop(
     rec_x (R, B, N, NX) and rec_u (R, B, N, 6), R = n_periods // rec_every + 1 (last row:
     the final state). stats (B, N_STATS), min_mp/min_mq (B, M), min_mv (B, N) and the
     extreme squared edge lengths min_d2/max_d2 (B, M): updated at every physics step.
+    track_initial : (B,) bool, also track each copy's state at t0 (an episode's first call).
+    track_velocity : track PPC's velocity envelope too (``min_mv``).
     """
-    nb, n = x.shape[0], x.shape[1]
-    m = edges.shape[0]
-    kmax = 1
-    for i in range(n):
-        kmax = max(kmax, ptr[i + 1] - ptr[i])
-    scratch = np.zeros((n + m + 3 * kmax, 6))
-    vdes = np.zeros((n, 6))
-    u = np.zeros((n, 6))
-    e_p = np.zeros(m)
-    e_q = np.zeros((m, 3))
-    euler = np.zeros((n, 3))
-    k1 = np.zeros((n, NX))
-    k2 = np.zeros((n, NX))
-    k3 = np.zeros((n, NX))
-    k4 = np.zeros((n, NX))
-    xs = np.zeros((n, NX))
-    dummy = np.zeros(3)
-    counters = np.zeros(3)
-    n_rec = rec_x.shape[0]
+    nb = x.shape[0]
+    work = make_work(x.shape[1], edges.shape[0], max_degree(ptr))
     for b in range(nb):
-        xb = x[b]
-        sb = stats[b]
-        t0b = t0[b]
-        if track_initial:
-            _track(
-                xb,
-                t0b,
-                edges,
-                edge_f,
-                ptr,
-                nbr,
-                edg,
-                sgn,
-                agent_f,
-                rho_v0[b],
-                scratch,
-                vdes,
-                e_p,
-                e_q,
-                euler,
-                d_col2,
-                d_con2,
-                theta_max,
-                min_mp[b],
-                min_mq[b],
-                min_mv[b],
-                min_d2[b],
-                max_d2[b],
-                sb,
-                dummy,
-                track_velocity,
-            )
-        alive = True
-        for p in range(n_periods):
-            tp = t0b + p * substeps * dt
-            if alive:
-                if ctrl == 3:
-                    u[:, :] = u_ext[p, b]
-                    nsat = saturate(u, u_max)
-                    sb[STAT_SAT] += nsat
-                    sb[STAT_EVALS] += 1
-                    if nsat > 0:
-                        sb[STAT_SAT_EVALS] += 1
-                else:
-                    _control_counted(ctrl, xb, tp, edges, edge_f, ptr, nbr, edg, sgn, agent_f,
-                                     rho_v0[b], gains, scratch, vdes, u, counters, u_max,
-                                     sb)  # fmt: skip
-            if rec_every > 0 and p % rec_every == 0:
-                r = p // rec_every
-                if r < n_rec:
-                    if alive:
-                        rec_x[r, b] = xb
-                        rec_u[r, b] = u
-                    else:
-                        rec_x[r, b] = np.nan
-                        rec_u[r, b] = np.nan
-            if not alive:
-                continue
-            for s in range(substeps):
-                t = tp + s * dt
-                # CONTINUOUS: RK4 on the closed-loop ODE, the controller at every stage;
-                # ZOH: the period's action held through all four stages
-                cont = mode == 0
-                if cont and s > 0:
-                    _control_counted(ctrl, xb, t, edges, edge_f, ptr, nbr, edg, sgn, agent_f,
-                                     rho_v0[b], gains, scratch, vdes, u, counters, u_max,
-                                     sb)  # fmt: skip
-                u2 = 0.0
-                for i in range(n):
-                    for c in range(6):
-                        u2 += u[i, c] * u[i, c]
-                sb[STAT_U2] += u2 * dt
-                rhs_team(xb, u, t, par[b], gust[b], gravity, k1)
-                for h, kin, kout in ((0.5, k1, k2), (0.5, k2, k3), (1.0, k3, k4)):
-                    _stage(xs, xb, h * dt, kin)
-                    if cont:
-                        _control(ctrl, xs, t + h * dt, edges, edge_f, ptr, nbr, edg, sgn,
-                                 agent_f, rho_v0[b], gains, scratch, vdes, u, counters)  # fmt: skip
-                        saturate(u, u_max)
-                    rhs_team(xs, u, t + h * dt, par[b], gust[b], gravity, kout)
-                for i in range(n):
-                    for c in range(NX):
-                        xb[i, c] += (
-                            dt / 6.0 * (k1[i, c] + 2.0 * k2[i, c] + 2.0 * k3[i, c] + k4[i, c])
-                        )
-                normalize_quaternions(xb)
-                sb[STAT_STEPS] += 1
-                if not _finite(xb):
-                    sb[STAT_DIVERGED] = 1.0
-                    alive = False
-                    break
-                _track(
-                    xb,
-                    t0b + (p * substeps + s + 1) * dt,
-                    edges,
-                    edge_f,
-                    ptr,
-                    nbr,
-                    edg,
-                    sgn,
-                    agent_f,
-                    rho_v0[b],
-                    scratch,
-                    vdes,
-                    e_p,
-                    e_q,
-                    euler,
-                    d_col2,
-                    d_con2,
-                    theta_max,
-                    min_mp[b],
-                    min_mq[b],
-                    min_mv[b],
-                    min_d2[b],
-                    max_d2[b],
-                    sb,
-                    dummy,
-                    track_velocity,
-                )
-            if alive and gust_decay >= 0.0:
-                gust_update(gust[b], gust_sigma[b], gust_decay, noise[p, b], gust_clip)
-        if rec_every > 0:
-            r = (n_periods + rec_every - 1) // rec_every
-            if r < n_rec:
-                if alive:
-                    t_end = t0b + n_periods * substeps * dt
-                    rec_x[r, b] = xb
-                    if ctrl == 3:
-                        rec_u[r, b] = np.nan
-                    else:
-                        _control(
-                            ctrl,
-                            xb,
-                            t_end,
-                            edges,
-                            edge_f,
-                            ptr,
-                            nbr,
-                            edg,
-                            sgn,
-                            agent_f,
-                            rho_v0[b],
-                            gains,
-                            scratch,
-                            vdes,
-                            u,
-                            counters,
-                        )
-                        saturate(u, u_max)
-                        rec_u[r, b] = u
-                else:
-                    rec_x[r, b] = np.nan
-                    rec_u[r, b] = np.nan
+        # arrays broadcast over copies (an unused u_ext, noise or record) have one column
+        bu = b if u_ext.shape[1] == nb else 0
+        bn = b if noise.shape[1] == nb else 0
+        br = b if rec_x.shape[1] == nb else 0
+        advance_copy(
+            work, x[b], t0[b], n_periods, substeps, dt, mode, ctrl, edges, edge_f, ptr, nbr, edg,
+            sgn, agent_f, rho_v0[b], gains, u_max, u_ext[:, bu], par[b], gust[b], gust_sigma[b],
+            gust_decay, gust_clip, noise[:, bn], gravity, d_col2, d_con2, theta_max, rec_every,
+            rec_x[:, br], rec_u[:, br], stats[b], min_mp[b], min_mq[b], min_mv[b], min_d2[b],
+            max_d2[b], track_initial[b], track_velocity,
+        )  # fmt: skip
 
 
 @njit(cache=True)
@@ -452,10 +411,7 @@ def desired_velocity_batch(x, t, edges, edge_f, ptr, nbr, edg, sgn):
     """PPC's ``v_des`` for a (R, N, NX) stack of states at times t (R,): (R, N, 6)."""
     r_count, n = x.shape[0], x.shape[1]
     m = edges.shape[0]
-    kmax = 1
-    for i in range(n):
-        kmax = max(kmax, ptr[i + 1] - ptr[i])
-    scratch = np.zeros((n + m + 3 * kmax, 6))
+    scratch = np.zeros((n + m + 3 * max_degree(ptr), 6))
     out = np.zeros((r_count, n, 6))
     counters = np.zeros(3)
     for r in range(r_count):
@@ -467,6 +423,8 @@ def desired_velocity_batch(x, t, edges, edge_f, ptr, nbr, edg, sgn):
 
 #: Batches at least this large run on every core (:func:`run_closed_loop_parallel`).
 PARALLEL_MIN_BATCH = 16
+#: Chunks of copies the multi-core kernel hands out (a few per thread on common machines).
+PARALLEL_CHUNKS = 64
 
 
 @njit(cache=True, parallel=True)
@@ -478,21 +436,25 @@ def run_closed_loop_parallel(
 ):  # fmt: skip
     """:func:`run_closed_loop` with the copies spread over the cores (same results: each
     copy is advanced by the serial kernel on its own slice of every batched array)."""
-    per_copy_u = u_ext.shape[1] == x.shape[0]
-    per_copy_noise = noise.shape[1] == x.shape[0]
+    nb = x.shape[0]
+    per_copy_u = u_ext.shape[1] == nb
+    per_copy_noise = noise.shape[1] == nb
     per_copy_rec = rec_x.shape[0] > 0
-    for b in prange(x.shape[0]):
-        ue = u_ext[:, b : b + 1] if per_copy_u else u_ext
-        nz = noise[:, b : b + 1] if per_copy_noise else noise
-        rx = rec_x[:, b : b + 1] if per_copy_rec else rec_x
-        ru = rec_u[:, b : b + 1] if per_copy_rec else rec_u
+    # chunks of copies: the serial kernel's work arrays are allocated once per chunk
+    n_chunks = min(nb, PARALLEL_CHUNKS)
+    for c in prange(n_chunks):
+        lo = c * nb // n_chunks
+        hi = (c + 1) * nb // n_chunks
+        ue = u_ext[:, lo:hi] if per_copy_u else u_ext
+        nz = noise[:, lo:hi] if per_copy_noise else noise
+        rx = rec_x[:, lo:hi] if per_copy_rec else rec_x
+        ru = rec_u[:, lo:hi] if per_copy_rec else rec_u
         run_closed_loop(
-            x[b : b + 1], t0[b : b + 1], n_periods, substeps, dt, mode, ctrl, edges, edge_f, ptr,
-            nbr, edg, sgn, agent_f, rho_v0[b : b + 1], gains, u_max, ue, par[b : b + 1],
-            gust[b : b + 1], gust_sigma[b : b + 1], gust_decay, gust_clip, nz, gravity, d_col2,
-            d_con2, theta_max, rec_every, rx, ru, stats[b : b + 1], min_mp[b : b + 1],
-            min_mq[b : b + 1], min_mv[b : b + 1], min_d2[b : b + 1], max_d2[b : b + 1],
-            track_initial, track_velocity,
+            x[lo:hi], t0[lo:hi], n_periods, substeps, dt, mode, ctrl, edges, edge_f, ptr, nbr,
+            edg, sgn, agent_f, rho_v0[lo:hi], gains, u_max, ue, par[lo:hi], gust[lo:hi],
+            gust_sigma[lo:hi], gust_decay, gust_clip, nz, gravity, d_col2, d_con2, theta_max,
+            rec_every, rx, ru, stats[lo:hi], min_mp[lo:hi], min_mq[lo:hi], min_mv[lo:hi],
+            min_d2[lo:hi], max_d2[lo:hi], track_initial[lo:hi], track_velocity,
         )  # fmt: skip
 
 

@@ -40,6 +40,8 @@ __all__ = [
     "pack_state",
     "unpack_state",
     "rhs_team",
+    "rhs_team_at",
+    "sinusoid_amplitudes",
     "rk4_step",
     "gust_update",
     "kinetic_energy",
@@ -81,14 +83,17 @@ class TeamParameters:
     def sample(cls, scenario, rng: np.random.Generator, batch: int = 1) -> TeamParameters:
         """Draw B copies from the scenario's ranges with ``rng`` (uniform in each range;
         bias signs +-1 with equal odds)."""
+        from .rng import state_from, store_state
         from .sampling import sample_team
 
         s = scenario
-        par, sigma = sample_team(
-            rng, batch, s.n_agents, *(np.asarray(r, dtype=float) for r in (
-                s.mass, s.inertia, s.sinusoid_amplitude, s.sinusoid_frequency, s.sinusoid_a1,
-                s.sinusoid_a2, s.bias, s.gust_sigma)),
-        )  # fmt: skip
+        par = np.empty((batch, s.n_agents, NP))
+        sigma = np.empty((batch, s.n_agents))
+        st = state_from(rng)
+        sample_team(st, par, sigma, *(np.asarray(r, dtype=float) for r in (
+            s.mass, s.inertia, s.sinusoid_amplitude, s.sinusoid_frequency, s.sinusoid_a1,
+            s.sinusoid_a2, s.bias, s.gust_sigma)))  # fmt: skip
+        store_state(rng, st)
         return cls(par, sigma, s.gravity, s.gust_tau, s.gust_clip)
 
     def initial_gust(self, rng: np.random.Generator) -> np.ndarray:
@@ -164,6 +169,24 @@ def rhs_team(
     t : time [s]; par : (N, NP) team parameters; gust : (N, 6) held gust;
     gravity : [m/s^2]; out : (N, NX), written.
     """
+    n = x.shape[0]
+    amp = np.empty(n)
+    sinusoid_amplitudes(par, t, amp)
+    rhs_team_at(x, u, amp, x[:, :3], False, par, gust, gravity, out)
+
+
+@njit(cache=True)
+def sinusoid_amplitudes(par: np.ndarray, t: float, amp: np.ndarray) -> None:
+    """``amp_i = A_i sin(omega_c,i t)``, the time factor of the sinusoid, (N,)."""
+    for i in range(par.shape[0]):
+        amp[i] = par[i, 4] * math.sin(par[i, 5] * t)
+
+
+@njit(cache=True)
+def rhs_team_at(x, u, amp, euler, euler_given, par, gust, gravity, out) -> None:
+    """:func:`rhs_team` with the time factor ``amp`` (N,) given (from
+    :func:`sinusoid_amplitudes`) and, when ``euler_given``, the ZYX angles ``euler``
+    (N, 3) of ``x`` (the compiled loop has them from its bookkeeping)."""
     for i in range(x.shape[0]):
         m = par[i, 0]
         ix, iy, iz = par[i, 1], par[i, 2], par[i, 3]
@@ -171,17 +194,20 @@ def rhs_team(
         vx, vy, vz = x[i, 7], x[i, 8], x[i, 9]
         wx, wy, wz = x[i, 10], x[i, 11], x[i, 12]
         # disturbance w = A sin(omega_c t)(a1 x - a2 x_dot) + gust + bias
-        amp = par[i, 4] * math.sin(par[i, 5] * t)
+        a = amp[i]
         a1 = par[i, 6]
         a2 = par[i, 7]
-        if amp != 0.0:
-            phi, theta, psi = euler_from_quat(qw, qx, qy, qz)
-            s0 = amp * (a1 * x[i, 0] - a2 * vx)
-            s1 = amp * (a1 * x[i, 1] - a2 * vy)
-            s2 = amp * (a1 * x[i, 2] - a2 * vz)
-            s3 = amp * (a1 * phi - a2 * wx)
-            s4 = amp * (a1 * theta - a2 * wy)
-            s5 = amp * (a1 * psi - a2 * wz)
+        if a != 0.0:
+            if euler_given:
+                phi, theta, psi = euler[i, 0], euler[i, 1], euler[i, 2]
+            else:
+                phi, theta, psi = euler_from_quat(qw, qx, qy, qz)
+            s0 = a * (a1 * x[i, 0] - a2 * vx)
+            s1 = a * (a1 * x[i, 1] - a2 * vy)
+            s2 = a * (a1 * x[i, 2] - a2 * vz)
+            s3 = a * (a1 * phi - a2 * wx)
+            s4 = a * (a1 * theta - a2 * wy)
+            s5 = a * (a1 * psi - a2 * wz)
         else:
             s0 = s1 = s2 = s3 = s4 = s5 = 0.0
         w0 = s0 + gust[i, 0] + par[i, 8]

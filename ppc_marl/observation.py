@@ -156,54 +156,60 @@ def build_observations(
 
     x : (B, N, NX); t : (B,) [s]; edge arrays as in ``closed_loop.run_closed_loop``.
     """
-    nb, n = x.shape[0], x.shape[1]
+    n = x.shape[1]
     m = edges.shape[0]
-    own = 16 + (3 if observe_position else 0)
     euler = np.empty((n, 3))
     e_p = np.empty(m)
     e_q = np.empty((m, 3))
-    rho_p = np.empty(m)
-    rho_q = np.empty(m)
-    for b in range(nb):
-        xb = x[b]
-        tb = t[b]
-        for k in range(m):
-            rho_p[k] = rho_p_normalized(tb, edge_f[k, 3], edge_f[k, 1], edge_f[k, 2], edge_f[k, 4])
-            rho_q[k] = rho_exp(tb, edge_f[k, 5], edge_f[k, 6], edge_f[k, 7])
-        team_errors(xb, edges, edge_f, euler, e_p, e_q)
-        for i in range(n):
-            o = out[b, i]
-            o[:] = 0.0
+    for b in range(x.shape[0]):
+        team_errors(x[b], edges, edge_f, euler, e_p, e_q)
+        observe_team(x[b], t[b], edge_f, ptr, nbr, edg, sgn, n_slots, observe_position, euler,
+                     e_p, e_q, out[b])  # fmt: skip
+
+
+@njit(cache=True)
+def observe_team(xb, tb, edge_f, ptr, nbr, edg, sgn, n_slots, observe_position, euler, e_p,
+                 e_q, out_b) -> None:  # fmt: skip
+    """One team's observations (N, size) into ``out_b`` (any float dtype), from its
+    state ``xb`` (N, NX) at time ``tb`` and its edge errors ``e_p``, ``e_q`` and Euler
+    angles ``euler`` (from ``team_errors``)."""
+    n = xb.shape[0]
+    own = 16 + (3 if observe_position else 0)
+    for i in range(n):
+        o = out_b[i]
+        o[:] = 0.0
+        for j in range(3):
+            o[j] = xb[i, 7 + j]
+            o[3 + j] = xb[i, 10 + j]
+            o[6 + j] = euler[i, j]
+        qw, qx, qy, qz = xb[i, 3], xb[i, 4], xb[i, 5], xb[i, 6]
+        # columns 0 and 1 of R(quat)
+        o[9] = 1.0 - 2.0 * (qy * qy + qz * qz)
+        o[10] = 2.0 * (qx * qy + qw * qz)
+        o[11] = 2.0 * (qx * qz - qw * qy)
+        o[12] = 2.0 * (qx * qy - qw * qz)
+        o[13] = 1.0 - 2.0 * (qx * qx + qz * qz)
+        o[14] = 2.0 * (qy * qz + qw * qx)
+        o[15] = tb
+        if observe_position:
             for j in range(3):
-                o[j] = xb[i, 7 + j]
-                o[3 + j] = xb[i, 10 + j]
-                o[6 + j] = euler[i, j]
-            qw, qx, qy, qz = xb[i, 3], xb[i, 4], xb[i, 5], xb[i, 6]
-            # columns 0 and 1 of R(quat)
-            o[9] = 1.0 - 2.0 * (qy * qy + qz * qz)
-            o[10] = 2.0 * (qx * qy + qw * qz)
-            o[11] = 2.0 * (qx * qz - qw * qy)
-            o[12] = 2.0 * (qx * qy - qw * qz)
-            o[13] = 1.0 - 2.0 * (qx * qx + qz * qz)
-            o[14] = 2.0 * (qy * qz + qw * qx)
-            o[15] = tb
-            if observe_position:
-                for j in range(3):
-                    o[16 + j] = xb[i, j]
-            for s in range(min(ptr[i + 1] - ptr[i], n_slots)):
-                idx = ptr[i] + s
-                j = nbr[idx]
-                k = edg[idx]
-                base = own + s * 17
-                o[base] = 1.0
-                for c in range(3):
-                    o[base + 1 + c] = xb[i, c] - xb[j, c]
-                    o[base + 4 + c] = sgn[idx] * e_q[k, c]
-                    o[base + 10 + c] = sgn[idx] * e_q[k, c] / rho_q[k]
-                o[base + 7] = np.sqrt(edge_f[k, 0])
-                o[base + 8] = e_p[k]
-                o[base + 9] = e_p[k] / rho_p[k]
-                o[base + 13] = rho_p[k]
-                o[base + 14] = rho_q[k]
-                o[base + 15] = edge_f[k, 1]
-                o[base + 16] = edge_f[k, 2]
+                o[16 + j] = xb[i, j]
+        for s in range(min(ptr[i + 1] - ptr[i], n_slots)):
+            idx = ptr[i] + s
+            j = nbr[idx]
+            k = edg[idx]
+            rho_p = rho_p_normalized(tb, edge_f[k, 3], edge_f[k, 1], edge_f[k, 2], edge_f[k, 4])
+            rho_q = rho_exp(tb, edge_f[k, 5], edge_f[k, 6], edge_f[k, 7])
+            base = own + s * 17
+            o[base] = 1.0
+            for c in range(3):
+                o[base + 1 + c] = xb[i, c] - xb[j, c]
+                o[base + 4 + c] = sgn[idx] * e_q[k, c]
+                o[base + 10 + c] = sgn[idx] * e_q[k, c] / rho_q
+            o[base + 7] = np.sqrt(edge_f[k, 0])
+            o[base + 8] = e_p[k]
+            o[base + 9] = e_p[k] / rho_p
+            o[base + 13] = rho_p
+            o[base + 14] = rho_q
+            o[base + 15] = edge_f[k, 1]
+            o[base + 16] = edge_f[k, 2]

@@ -1,8 +1,8 @@
 """Compiled per-episode draws: the initial formation and the team parameters.
 
-numba's ``np.random.Generator`` methods reproduce NumPy's streams exactly and advance
-the caller's generator, so these kernels are drop-in: the same seed gives the same
-episode whether drawn here or by NumPy.
+Every kernel draws from one stream array of :mod:`ppc_marl.rng` (NumPy's PCG64, bit for
+bit), so the same seed gives the same episode whether drawn here or by NumPy; a
+``Generator`` caller converts with ``rng.state_from`` / ``rng.store_state``.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import numpy as np
 from numba import njit
 
 from .kinematics import quat_from_euler
+from .rng import bounded_uint32, standard_normal, uniform
 
 __all__ = ["sample_formation", "sample_team", "reset_copy"]
 
@@ -24,7 +25,13 @@ def _wrap_closed(a: float) -> float:
 
 
 @njit(cache=True)
-def sample_formation(rng, ptr, nbr, edge, sign, radius, clearance, lo, hi, q_des, att_range,
+def _uniform3(st, lo, hi, out):
+    for c in range(3):
+        out[c] = uniform(st, lo, hi)
+
+
+@njit(cache=True)
+def sample_formation(st, ptr, nbr, edge, sign, radius, clearance, lo, hi, q_des, att_range,
                      spread, theta_max, speed, ang_speed):  # fmt: skip
     """Grow a valid initial formation along the tree from agent 0 (see
     ``Scenario.sample_initial_state``). Returns ``(ok, p, q, v, w)``, (N, 3) arrays."""
@@ -37,7 +44,7 @@ def sample_formation(rng, ptr, nbr, edge, sign, radius, clearance, lo, hi, q_des
     for _attempt in range(200):
         p[:] = 0.0
         q[:] = 0.0
-        q[0] = rng.uniform(-att_range, att_range, 3)
+        _uniform3(st, -att_range, att_range, q[0])
         placed[:] = False
         placed[0] = True
         parent[:] = -1
@@ -61,9 +68,11 @@ def sample_formation(rng, ptr, nbr, edge, sign, radius, clearance, lo, hi, q_des
                 found = False
                 cand = np.zeros(3)
                 for _try in range(100):
-                    u = out + rng.standard_normal(3)
+                    u = np.empty(3)
+                    for c in range(3):
+                        u[c] = out[c] + standard_normal(st)
                     u = u / math.sqrt(u[0] ** 2 + u[1] ** 2 + u[2] ** 2)
-                    cand = p[i] + rng.uniform(lo, hi) * u
+                    cand = p[i] + uniform(st, lo, hi) * u
                     gap = np.inf
                     for a in range(n):
                         if placed[a]:
@@ -80,7 +89,8 @@ def sample_formation(rng, ptr, nbr, edge, sign, radius, clearance, lo, hi, q_des
                 parent[j] = i
                 # e_q = q_tail - q_head - q_des: draw the error, solve for the new agent;
                 # the pitch error keeps |theta_j| <= att_range (no drift along deep trees)
-                e = rng.uniform(-spread, spread, 3)
+                e = np.empty(3)
+                _uniform3(st, -spread, spread, e)
                 tail = sign[idx] > 0
                 th, qd = q[i, 1], q_des[k, 1]
                 if tail:
@@ -91,7 +101,7 @@ def sample_formation(rng, ptr, nbr, edge, sign, radius, clearance, lo, hi, q_des
                 if lo_e > hi_e:
                     ok = False
                     break
-                e[1] = rng.uniform(lo_e, hi_e)
+                e[1] = uniform(st, lo_e, hi_e)
                 for c in range(3):
                     if tail:
                         q[j, c] = _wrap_closed(q[i, c] - q_des[k, c] - e[c])
@@ -108,8 +118,12 @@ def sample_formation(rng, ptr, nbr, edge, sign, radius, clearance, lo, hi, q_des
                 bad = True
         if bad:
             continue
-        v = rng.uniform(-speed, speed, (n, 3))
-        w = rng.uniform(-ang_speed, ang_speed, (n, 3))
+        v = np.empty((n, 3))
+        w = np.empty((n, 3))
+        for a in range(n):
+            _uniform3(st, -speed, speed, v[a])
+        for a in range(n):
+            _uniform3(st, -ang_speed, ang_speed, w[a])
         for c in range(3):
             p[:, c] -= p[:, c].mean()
         return True, p, q, v, w
@@ -117,55 +131,75 @@ def sample_formation(rng, ptr, nbr, edge, sign, radius, clearance, lo, hi, q_des
 
 
 @njit(cache=True)
-def sample_team(rng, batch, n, mass, inertia, amp, freq, a1, a2, bias, sigma):
-    """Team parameters for ``batch`` copies (layout of ``dynamics.NP``) and gust sigmas.
+def sample_team(st, par, sig, mass, inertia, amp, freq, a1, a2, bias, sigma):
+    """Team parameters (B, N, NP) (layout of ``dynamics.NP``) and gust sigmas (B, N),
+    written into ``par`` and ``sig``.
 
-    Each range argument is a (lo, hi) array; draws in a fixed order, batch-major.
+    Each range argument is a (lo, hi) array; the draw order is NumPy's for whole
+    (B, N)-shaped fields one after another: mass, inertia (B, N, 3), amplitude, frequency,
+    a1, a2, bias magnitudes (B, N, 6), bias signs, sigma.
     """
-    par = np.empty((batch, n, 14))
-    par[:, :, 0] = rng.uniform(mass[0], mass[1], (batch, n))
-    par[:, :, 1:4] = rng.uniform(inertia[0], inertia[1], (batch, n, 3))
-    par[:, :, 4] = rng.uniform(amp[0], amp[1], (batch, n))
-    par[:, :, 5] = rng.uniform(freq[0], freq[1], (batch, n))
-    par[:, :, 6] = rng.uniform(a1[0], a1[1], (batch, n))
-    par[:, :, 7] = rng.uniform(a2[0], a2[1], (batch, n))
-    mag = rng.uniform(bias[0], bias[1], (batch, n, 6))
-    sgn = rng.integers(0, 2, (batch, n, 6))
-    for b in range(batch):
+    nb, n = par.shape[0], par.shape[1]
+    for col, rng_ in ((0, mass), (-1, inertia), (4, amp), (5, freq), (6, a1), (7, a2)):
+        for b in range(nb):
+            for i in range(n):
+                if col < 0:
+                    for c in range(3):
+                        par[b, i, 1 + c] = uniform(st, rng_[0], rng_[1])
+                else:
+                    par[b, i, col] = uniform(st, rng_[0], rng_[1])
+    for b in range(nb):
         for i in range(n):
             for c in range(6):
-                par[b, i, 8 + c] = mag[b, i, c] if sgn[b, i, c] == 1 else -mag[b, i, c]
-    sig = rng.uniform(sigma[0], sigma[1], (batch, n))
-    return par, sig
+                par[b, i, 8 + c] = uniform(st, bias[0], bias[1])
+    for b in range(nb):
+        for i in range(n):
+            for c in range(6):
+                if bounded_uint32(st, 1) == 0:
+                    par[b, i, 8 + c] = -par[b, i, 8 + c]
+    for b in range(nb):
+        for i in range(n):
+            sig[b, i] = uniform(st, sigma[0], sigma[1])
 
 
 @njit(cache=True)
-def reset_copy(rng, ptr, nbr, edge, sign, radius, clearance, lo, hi, q_des, att_range, spread,
-               theta_max, speed, ang_speed, ranges, gust_on, gust_clip, x_out, par_out,
-               sigma_out, gust_out):  # fmt: skip
-    """One copy's episode draws in the order of ``TeamSimulator.reset`` (formation, team
-    parameters, gust), written into that copy's rows. ``ranges`` (8, 2): mass, inertia,
-    amplitude, frequency, a1, a2, bias, gust sigma. Returns ``(ok, p, q, v, w)``."""
-    ok, p, q, v, w = sample_formation(rng, ptr, nbr, edge, sign, radius, clearance, lo, hi,
-                                      q_des, att_range, spread, theta_max, speed,
-                                      ang_speed)  # fmt: skip
-    if not ok:
-        return ok, p, q, v, w
+def reset_copy(st, explicit, init, ptr, nbr, edge, sign, radius, clearance, lo, hi, q_des,
+               att_range, spread, theta_max, speed, ang_speed, ranges, gust_on, gust_clip, x_out,
+               par_out, sigma_out, gust_out, init_out):  # fmt: skip
+    """One copy's episode draws in the order of ``TeamSimulator.reset`` (formation unless
+    ``explicit``, then team parameters, then the gust), written into that copy's rows.
+
+    ``init`` (N, 12): the explicit initial ``p, q (ZYX), v, omega`` (used when
+    ``explicit``); ``init_out`` (N, 12) receives the episode's. ``ranges`` (8, 2): mass,
+    inertia, amplitude, frequency, a1, a2, bias, gust sigma. Returns whether a formation
+    was found.
+    """
     n = radius.shape[0]
-    for i in range(n):
-        x_out[i, 0:3] = p[i]
-        x_out[i, 3:7] = quat_from_euler(q[i, 0], q[i, 1], q[i, 2])
-        x_out[i, 7:10] = v[i]
-        x_out[i, 10:13] = w[i]
-    par, sig = sample_team(rng, 1, n, ranges[0], ranges[1], ranges[2], ranges[3], ranges[4],
-                           ranges[5], ranges[6], ranges[7])  # fmt: skip
-    par_out[:] = par[0]
-    sigma_out[:] = sig[0]
-    if gust_on:
-        z = rng.standard_normal((1, n, 6))
-        for i in range(n):
-            for c in range(6):
-                gust_out[i, c] = min(gust_clip, max(-gust_clip, sig[0, i] * z[0, i, c]))
+    if explicit:
+        init_out[:] = init
     else:
-        gust_out[:] = 0.0
-    return ok, p, q, v, w
+        ok, p, q, v, w = sample_formation(st, ptr, nbr, edge, sign, radius, clearance, lo, hi,
+                                          q_des, att_range, spread, theta_max, speed,
+                                          ang_speed)  # fmt: skip
+        if not ok:
+            return False
+        init_out[:, 0:3] = p
+        init_out[:, 3:6] = q
+        init_out[:, 6:9] = v
+        init_out[:, 9:12] = w
+    for i in range(n):
+        x_out[i, 0:3] = init_out[i, 0:3]
+        x_out[i, 3:7] = quat_from_euler(init_out[i, 3], init_out[i, 4], init_out[i, 5])
+        x_out[i, 7:10] = init_out[i, 6:9]
+        x_out[i, 10:13] = init_out[i, 9:12]
+    sample_team(st, par_out.reshape((1,) + par_out.shape), sigma_out.reshape((1, n)),
+                ranges[0], ranges[1], ranges[2], ranges[3], ranges[4], ranges[5], ranges[6],
+                ranges[7])  # fmt: skip
+    for i in range(n):
+        for c in range(6):
+            if gust_on:
+                g = sigma_out[i] * standard_normal(st)
+                gust_out[i, c] = min(gust_clip, max(-gust_clip, g))
+            else:
+                gust_out[i, c] = 0.0
+    return True

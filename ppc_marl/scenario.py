@@ -50,6 +50,7 @@ from typing import Any
 import numpy as np
 
 from .graph import Graph, check_tree, sensing_edges
+from .rng import state_from, store_state
 from .sampling import sample_formation
 
 if sys.version_info >= (3, 11):
@@ -658,11 +659,13 @@ def _random_tree_edges(n: int, seed: int, max_degree: int) -> np.ndarray:
 def _sample_formation(scn: Scenario, rng: np.random.Generator) -> InitialState:
     ptr, nbr, edge, sign = scn.graph.csr
     lo, hi = scn.distance_range
+    st = state_from(rng)
     ok, p, q, v, w = sample_formation(
-        rng, ptr, nbr, edge, sign, scn.radius, scn.clearance, lo, hi, scn.q_des,
+        st, ptr, nbr, edge, sign, scn.radius, scn.clearance, lo, hi, scn.q_des,
         scn.attitude_range, scn.attitude_spread, math.pi / 2 - scn.singularity_margin,
         scn.speed_range, scn.angular_speed_range,
     )  # fmt: skip
+    store_state(rng, st)
     if not ok:
         raise ValueError(
             f"scenario {scn.name!r}: could not sample a valid initial formation in 200 attempts "

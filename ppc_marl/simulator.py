@@ -16,7 +16,7 @@ from .controllers.gradient import pack_gains
 from .controllers.ppc import make_scratch, pack_agents, pack_edges, rho_v0_rule
 from .controllers.ppc import team_desired_velocity as _tdv
 from .dynamics import NX, TeamParameters, pack_state
-from .sampling import reset_copy
+from .copy_reset import reset_spec, start_copies
 from .scenario import InitialState, Scenario
 
 __all__ = ["TeamSimulator", "CONTROLLERS", "METHODS"]
@@ -85,7 +85,7 @@ class TeamSimulator:
                 )
             for st in inits:
                 scn.check_initial_state(st)
-        self.initial_states = inits
+        self.init = np.stack([np.concatenate([s.p, s.q, s.v, s.omega], axis=1) for s in inits])
         x = pack_state(
             np.stack([s.p for s in inits]),
             np.stack([s.q for s in inits]),
@@ -103,58 +103,52 @@ class TeamSimulator:
         self.min_mv = np.full((self.batch, scn.n_agents), np.inf)
         self.min_d2 = np.full((self.batch, scn.n_edges), np.inf)
         self.max_d2 = np.full((self.batch, scn.n_edges), -np.inf)
-        self._tracked_initial = False
+        self.tracked = np.zeros(self.batch, dtype=bool)
 
-    def reset_copies(self, copies, rngs) -> None:
-        """Start a new episode in each copy ``b`` of ``copies``, drawing from ``rngs[b]``.
+    @property
+    def initial_states(self) -> list[InitialState]:
+        """Each copy's initial state of its current episode."""
+        return [InitialState(*(np.array(a[:, c : c + 3]) for c in (0, 3, 6, 9)))
+                for a in self.init]  # fmt: skip
 
-        The other copies are untouched. Each copy draws in the same order as
-        :meth:`reset` does for a single team (initial state, team parameters, gust), so
-        copy ``b`` seeded with ``s`` starts exactly as a one-copy simulator reset with
-        ``default_rng(s)``.
+    @property
+    def reset_state(self) -> tuple:
+        """The per-copy arrays a compiled episode start writes (``copy_reset``'s ``state``)."""
+        return (self.x, self.team.params, self.team.gust_sigma, self.gust, self.init,
+                self.rho_v0, self.stats, self.min_mp, self.min_mq, self.min_mv, self.min_d2,
+                self.max_d2, self.periods, self.tracked)  # fmt: skip
+
+    @property
+    def graph_arrays(self) -> tuple:
+        return (self.edges, self.edge_f, self.ptr, self.nbr, self.edg, self.sgn)
+
+    def reset_copies(self, copies, streams: np.ndarray) -> None:
+        """Start a new episode in each copy ``b`` of ``copies``, drawing from ``streams[b]``.
+
+        ``streams`` (B, STATE_SIZE): :mod:`ppc_marl.rng` streams, advanced in place. The
+        other copies are untouched. Each copy draws in the same order as :meth:`reset`
+        does for a single team, so copy ``b`` with the stream of ``default_rng(s)``
+        starts exactly as a one-copy simulator reset with ``default_rng(s)``.
         """
-        scn = self.scenario
         if not hasattr(self, "team"):
             raise RuntimeError("reset() must be called once before reset_copies()")
-        fast = scn.is_sampled
-        if fast and not hasattr(self, "_reset_args"):
-            ptr, nbr, edge, sign = scn.graph.csr
-            ranges = np.array([scn.mass, scn.inertia, scn.sinusoid_amplitude,
-                               scn.sinusoid_frequency, scn.sinusoid_a1, scn.sinusoid_a2,
-                               scn.bias, scn.gust_sigma], dtype=float)  # fmt: skip
-            self._reset_args = (
-                ptr, nbr, edge, sign, scn.radius, scn.clearance, *scn.distance_range, scn.q_des,
-                scn.attitude_range, scn.attitude_spread, math.pi / 2 - scn.singularity_margin,
-                scn.speed_range, scn.angular_speed_range, ranges, self.gust_on, scn.gust_clip,
-            )  # fmt: skip
-        for b in copies:
-            rng = rngs[b]
-            if fast:  # the same draws as below, in one compiled call
-                ok, p, q, v, w = reset_copy(rng, *self._reset_args, self.x[b],
-                                            self.team.params[b], self.team.gust_sigma[b],
-                                            self.gust[b])  # fmt: skip
-                if not ok:
-                    raise ValueError(f"scenario {scn.name!r}: could not sample a formation")
-                self.initial_states[b] = InitialState(p, q, v, w)
-                continue
-            init = scn.sample_initial_state(rng)
-            self.x[b] = pack_state(init.p, init.q, init.v, init.omega)[0]
-            team = TeamParameters.sample(scn, rng, 1)
-            self.team.params[b] = team.params[0]
-            self.team.gust_sigma[b] = team.gust_sigma[0]
-            self.gust[b] = team.initial_gust(rng)[0] if self.gust_on else 0.0
-            self.initial_states[b] = init
         idx = np.asarray(list(copies), dtype=np.int64)
         if len(idx) == 0:
             return
-        self.periods[idx] = 0
-        self.rho_v0[idx] = self.ppc_rho_v0(self.x[idx], 0.0)
-        self.stats[idx] = cl.new_stats(len(idx))
-        self.min_mp[idx] = np.inf
-        self.min_mq[idx] = np.inf
-        self.min_mv[idx] = np.inf
-        self.min_d2[idx] = np.inf
-        self.max_d2[idx] = -np.inf
+        failed = np.zeros(len(idx), dtype=bool)
+        start_copies(idx, streams, self.reset_spec, self.graph_arrays, self.reset_state,
+                     self.scenario.rho_v0_gain, self.scenario.rho_v0_offset, failed)  # fmt: skip
+        if failed.any():
+            raise ValueError(
+                f"scenario {self.scenario.name!r}: could not sample a valid initial formation "
+                f"for copy {int(idx[np.argmax(failed)])}"
+            )
+
+    @property
+    def reset_spec(self) -> tuple:
+        if not hasattr(self, "_reset_spec"):
+            self._reset_spec = reset_spec(self.scenario, self.gust_on)
+        return self._reset_spec
 
     def ppc_desired_velocity(self, x: np.ndarray, t: float) -> np.ndarray:
         """PPC's ``v_des`` (B, N, 6) at state ``x`` (B, N, NX) and time ``t``."""
@@ -200,9 +194,9 @@ class TeamSimulator:
             self.d_col2, self.d_con2, self.theta_max,
             0, self._no_rec[0], self._no_rec[1],
             self.stats, self.min_mp, self.min_mq, self.min_mv, self.min_d2, self.max_d2,
-            not self._tracked_initial, False,
+            ~self.tracked, False,
         )  # fmt: skip
-        self._tracked_initial = True
+        self.tracked[:] = True
         self.periods += 1
 
     def draw_noise(self, rng: np.random.Generator, n_periods: int) -> np.ndarray:
@@ -252,8 +246,8 @@ class TeamSimulator:
             self.d_col2, self.d_con2, self.theta_max,
             record_every, rec_x, rec_u,
             self.stats, self.min_mp, self.min_mq, self.min_mv, self.min_d2, self.max_d2,
-            not self._tracked_initial, True,
+            ~self.tracked, True,
         )  # fmt: skip
-        self._tracked_initial = True
+        self.tracked[:] = True
         self.periods += n_periods
         return rec_x, rec_u

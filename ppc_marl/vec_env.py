@@ -25,17 +25,14 @@ from __future__ import annotations
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-from .closed_loop import STAT_DIVERGED, STAT_SING_STEPS
-from .controllers.ppc import team_errors_batch
 from .env import FormationParallelEnv
-from .observation import build_observations
+from .rng import seeded_states
 from .scenario import Scenario
 from .simulator import TeamSimulator
+from .task import TERMINATION_REASONS
+from .vec_kernel import REASONS, observe_all, vec_step
 
-__all__ = ["SharedPolicyVecEnv", "NOISE_BLOCK"]
-
-#: Control periods of gust noise drawn per copy at once.
-NOISE_BLOCK = 16
+__all__ = ["SharedPolicyVecEnv"]
 
 
 class SharedPolicyVecEnv(VecEnv):
@@ -52,7 +49,8 @@ class SharedPolicyVecEnv(VecEnv):
         entries keep returning ``done=True`` and zero reward.
     **env_kwargs
         As :class:`FormationParallelEnv` (``max_cycles``, ``reward_weights``,
-        ``team_reward``, ``terminate_on``, ``observe_position``, scenario overrides).
+        ``team_reward``, ``terminate_on``, ``observe_position``, ``obs_dtype``, scenario
+        overrides).
     """
 
     def __init__(self, scenario: str | Scenario = "default", n_copies: int = 1,
@@ -64,41 +62,44 @@ class SharedPolicyVecEnv(VecEnv):
         # one template env holds the validated options, spaces, task and layout
         self.template = FormationParallelEnv(scenario, **env_kwargs)
         t = self.template
-        self.scenario = t.scenario
+        self.scenario = scn = t.scenario
         self.layout = t.layout
         self.task = t.task
         self.action_scale = t.action_scale
         self.possible_agents = t.possible_agents
         self.render_mode = t.render_mode
-        self.n_copies = int(n_copies)
-        self.n_agents = t.scenario.n_agents
+        self.n_copies = b = int(n_copies)
+        self.n_agents = n = scn.n_agents
         self.max_cycles = t.max_cycles
         self.autoreset = bool(autoreset)
-        self.sim = TeamSimulator(t.scenario, self.n_copies)
-        super().__init__(self.n_copies * self.n_agents, t.observation_space("agent_0"),
-                         t.action_space("agent_0"))  # fmt: skip
+        self.sim = TeamSimulator(scn, b)
+        super().__init__(b * n, t.observation_space("agent_0"), t.action_space("agent_0"))
         self._copy_seeds: list[int | None] = (
-            [seed + b for b in range(self.n_copies)] if seed is not None else [None] * self.n_copies
+            [seed + k for k in range(b)] if seed is not None else [None] * b
         )
-        self._rngs = [np.random.default_rng(s) for s in self._copy_seeds]
-        # gust noise is drawn per copy in blocks of NOISE_BLOCK periods (one Python call
-        # per copy every NOISE_BLOCK steps); at a reset the copy's generator is rewound to
-        # just after the rows it used, so its stream is exactly the one-env stream
-        self._nbuf = np.zeros((self.n_copies, NOISE_BLOCK, t.scenario.n_agents, 6))
-        self._nused = np.full(self.n_copies, NOISE_BLOCK)
-        self._nstate: list = [None] * self.n_copies
-        self._low = t._low
-        self._high = t._high
-        self._limit = t.action_scale_is_limit
-        b, n, m = self.n_copies, self.n_agents, t.scenario.n_edges
-        self._obs64 = np.zeros((b, n, self.layout.size))
-        self._e_p = np.zeros((b, m))
-        self._e_q = np.zeros((b, m, 3))
+        self._streams = seeded_states(self._copy_seeds)  # (B, STATE_SIZE), one per copy
+        self._obs_dtype = t.obs_dtype
+        sim = self.sim
+        self._box = (t._low.astype(float), t._high.astype(float), t.action_scale.astype(float),
+                     t.action_scale_is_limit.astype(float))  # fmt: skip
+        self._dyn = (scn.substeps, scn.dt, sim.agent_f, sim.gains, sim.u_max, sim.gust_decay,
+                     scn.gust_clip, scn.gravity, sim.d_col2, sim.d_con2, sim.theta_max,
+                     scn.rho_v0_gain, scn.rho_v0_offset)  # fmt: skip
+        on = t.task.terminate_on
+        term_on = np.array([r in on for r in TERMINATION_REASONS], dtype=bool)
+        task = t.task
+        self._task = (scn.rho_p_inf, scn.rho_q_inf, task._ptr, task._edg, task._w,
+                      task.team_reward, term_on)  # fmt: skip
+        self._obs_args = (self.layout.n_slots, self.layout.observe_position)
         self._done_copies = np.zeros(b, bool)
         self._actions = None
         self._empty_info: dict = {}
+        m = scn.n_edges
         self.last_costs = np.zeros((b, n))
         self.last_terms = np.zeros((b, 6, n))
+        self.last_e_p = np.zeros((b, m))
+        self.last_e_q = np.zeros((b, m, 3))
+        self._reason = np.zeros(b, np.int64)
         self._started = False
 
     # ------------------------------------------------------------------ SB3 API
@@ -110,29 +111,26 @@ class SharedPolicyVecEnv(VecEnv):
         return [s for s in self._copy_seeds for _ in range(self.n_agents)]
 
     def reset(self):
-        for b, s in enumerate(self._copy_seeds):
-            if s is None:
-                self._rewind_noise([b])  # a continuing generator: back to its used rows
-            else:
-                self._rngs[b] = np.random.default_rng(s)
-                self._nstate[b] = None
-                self._nused[b] = NOISE_BLOCK
+        # seeded copies restart their streams; the others continue theirs
+        seeded = [b for b, s in enumerate(self._copy_seeds) if s is not None]
+        if seeded:
+            self._streams[seeded] = seeded_states([self._copy_seeds[b] for b in seeded])
         self._copy_seeds = [None] * self.n_copies
         if not self._started:
             # allocate with a throwaway generator; every copy is then reset from its own
             self.sim.reset(np.random.default_rng(0))
             self._started = True
-        self.sim.reset_copies(range(self.n_copies), self._rngs)
+        self.sim.reset_copies(range(self.n_copies), self._streams)
         self._done_copies[:] = False
         self.reset_infos = [{} for _ in range(self.num_envs)]
         return self._observe()
 
     def _observe(self) -> np.ndarray:
         s = self.sim
-        build_observations(s.x, s.t, s.edges, s.edge_f, s.ptr, s.nbr, s.edg, s.sgn,
-                           self.layout.n_slots, self.layout.observe_position,
-                           self._obs64)  # fmt: skip
-        return self._obs64.reshape(self.num_envs, -1).astype(np.float32)
+        obs = np.empty((self.n_copies, self.n_agents, self.layout.size), self._obs_dtype)
+        observe_all(s.reset_state, s.graph_arrays, self.scenario.substeps, self.scenario.dt,
+                    self._obs_args, obs, self.last_e_p, self.last_e_q)  # fmt: skip
+        return obs.reshape(self.num_envs, -1)
 
     def step_async(self, actions) -> None:
         a = np.asarray(actions)
@@ -147,112 +145,82 @@ class SharedPolicyVecEnv(VecEnv):
                 f"entry {e} (copy {e // self.n_agents}, agent_{e % self.n_agents}) has a "
                 f"non-finite action {a[e].tolist()}"
             )
-        self._actions = a.reshape(self.n_copies, self.n_agents, 6).astype(np.float64)
-        self._raw = self._actions
+        if a.dtype.kind in "iu":
+            a = a.astype(np.float64)
+        self._actions = np.ascontiguousarray(a).reshape(self.n_copies, self.n_agents, 6)
 
     def step_wait(self):
         if self._actions is None:
             raise RuntimeError("step_wait() without step_async()")
         if not self._started:
             raise RuntimeError("reset() must be called before step()")
+        actions, self._actions = self._actions, None
+        b, n, m = self.n_copies, self.n_agents, self.scenario.n_edges
+        size = self.layout.size
         sim = self.sim
-        clipped = np.clip(self._actions, self._low, self._high)
-        self._actions = None
         frozen = self._done_copies.copy()
-        clipped[frozen] = 0.0
-        u = clipped * self.action_scale
-        sing_before = sim.stats[:, STAT_SING_STEPS].copy()
-        for arr, val in ((sim.min_mp, np.inf), (sim.min_mq, np.inf),
-                         (sim.min_d2, np.inf), (sim.max_d2, -np.inf)):  # fmt: skip
-            arr.fill(val)
-        noise = self._draw_noise()
-        x_frozen = sim.x[frozen].copy() if frozen.any() else None
-        periods_frozen = sim.periods[frozen].copy() if frozen.any() else None
-        sim.step_external(u, noise)
-        if x_frozen is not None:
-            sim.x[frozen] = x_frozen
-            sim.periods[frozen] = periods_frozen
-        team_errors_batch(sim.x, sim.edges, sim.edge_f, self._e_p, self._e_q)
-        singular = sim.stats[:, STAT_SING_STEPS] > sing_before
-        diverged = sim.stats[:, STAT_DIVERGED] > 0
-        rewards, terms, costs, flags, terminated, _reasons = self.task.evaluate_batch(
-            self._e_p,
-            self._e_q,
-            clipped * self._limit,
-            sim.min_mp,
-            sim.min_mq,
-            sim.min_d2,
-            sim.max_d2,
-            singular,
-            diverged,
-        )
-        truncated = (sim.periods >= self.max_cycles) & ~terminated
-        done = (terminated | truncated) & ~frozen
-        rewards[frozen] = 0.0
-        terms[frozen] = 0.0
-        costs[frozen] = 0.0
+        obs = np.empty((b, n, size), self._obs_dtype)
+        term_obs = np.empty((b, n, size), self._obs_dtype)
+        rewards = np.empty((b, n))
+        terms = np.empty((b, 6, n))
+        costs = np.empty((b, n))
+        flags = np.empty((b, m, 3))
+        reason = self._reason
+        truncated = np.empty(b, bool)
+        done = np.empty(b, bool)
+        u = np.empty((b, n, 6))
+        saturated = np.empty((b, n), bool)
+        e_p = np.empty((b, m))
+        e_q = np.empty((b, m, 3))
+        margins = np.empty((b, m))
+        failed = np.empty(b, bool)
+        vec_step(actions, frozen, *self._box, sim.reset_state, sim.reset_spec, sim.graph_arrays,
+                 self._streams, self._dyn, self._task, self._obs_args, self.max_cycles,
+                 self.autoreset, obs, term_obs, rewards, terms, costs, flags, reason, truncated,
+                 done, u, saturated, e_p, e_q, margins, failed)  # fmt: skip
+        if failed.any():
+            raise ValueError(
+                f"scenario {self.scenario.name!r}: could not sample a valid initial formation "
+                f"for copy {int(np.argmax(failed))}"
+            )
+        terminated = reason > 0
+        # per-step arrays (copies x agents / edges) for evaluation, before any reset
         self.last_costs = costs
         self.last_terms = terms
-        # per-step bookkeeping for evaluation (copies x agents / edges), before any reset
         self.last_flags = flags
-        self.last_margins = np.minimum(sim.min_mp, sim.min_mq)
-        self.last_e_p = self._e_p.copy()
-        self.last_e_q = self._e_q.copy()
+        self.last_margins = margins
+        self.last_e_p = e_p
+        self.last_e_q = e_q
         self.last_u = u
-        self.last_saturated = np.any(clipped != np.where(frozen[:, None, None], 0.0,
-                                                         self._raw), axis=2)  # fmt: skip
+        self.last_saturated = saturated
         self.last_done = done
-        self.last_terminated = terminated & ~frozen
-        self.last_reasons = _reasons
-        obs = self._observe()
-        if diverged.any():
-            obs[np.repeat(diverged, self.n_agents)] = 0.0
+        self.last_terminated = terminated
+        obs = obs.reshape(self.num_envs, size)
         infos = [self._empty_info] * self.num_envs
-        n = self.n_agents
         finished = np.flatnonzero(done)
-        for b in finished:
-            for i in range(n):
-                e = b * n + i
-                infos[e] = {
-                    "terminal_observation": obs[e].copy(),
-                    "TimeLimit.truncated": bool(truncated[b]),
-                    "termination_reason": _reasons[b],
-                    "cost": float(costs[b, i]),
-                }
         if len(finished):
-            if self.autoreset:
-                self._rewind_noise(finished)
-                self.sim.reset_copies(finished, self._rngs)
-                fresh = self._observe()
-                rows = np.concatenate([np.arange(b * n, b * n + n) for b in finished])
-                obs[rows] = fresh[rows]
-            else:
+            ends = term_obs.reshape(self.num_envs, size)
+            trunc_l = truncated.tolist()
+            reason_l = reason.tolist()
+            for c in finished.tolist():
+                why = REASONS[reason_l[c]]
+                for i in range(n):
+                    e = c * n + i
+                    infos[e] = {
+                        "terminal_observation": ends[e],
+                        "TimeLimit.truncated": trunc_l[c],
+                        "termination_reason": why,
+                        "cost": float(costs[c, i]),
+                    }
+            if not self.autoreset:
                 self._done_copies[finished] = True
         dones = np.repeat(done | frozen, n)
         return obs, rewards.reshape(-1).astype(np.float32), dones, infos
 
-    def _draw_noise(self) -> np.ndarray:
-        """This period's gust noise (1, B, N, 6), row ``k`` of each copy's own stream."""
-        if not self.sim.gust_on:
-            return np.zeros((1, 1, 1, 6))
-        for b in np.flatnonzero(self._nused >= NOISE_BLOCK):
-            rng = self._rngs[b]
-            self._nstate[b] = rng.bit_generator.state
-            self._nbuf[b] = rng.standard_normal((NOISE_BLOCK, self.n_agents, 6))
-            self._nused[b] = 0
-        noise = self._nbuf[np.arange(self.n_copies), self._nused][None]
-        self._nused += 1
-        return noise
-
-    def _rewind_noise(self, copies) -> None:
-        """Put each copy's generator just after the noise rows it actually used."""
-        for b in copies:
-            if self._nstate[b] is not None and self._nused[b] < NOISE_BLOCK:
-                rng = self._rngs[b]
-                rng.bit_generator.state = self._nstate[b]
-                rng.standard_normal((int(self._nused[b]), self.n_agents, 6))
-            self._nstate[b] = None
-            self._nused[b] = NOISE_BLOCK
+    @property
+    def last_reasons(self) -> list:
+        """Each copy's termination reason at the last step (None: it went on)."""
+        return [REASONS[r] for r in self._reason.tolist()]
 
     def close(self) -> None:
         self.template.close()

@@ -29,6 +29,7 @@ import pytest
 
 import ppc_marl
 from ppc_marl import closed_loop as cl
+from ppc_marl.rng import seeded_states
 from ppc_marl.simulator import TeamSimulator
 
 TOL = 1e-10
@@ -383,7 +384,7 @@ def test_reset_copies_equals_one_copy_reset(scn):
     seeds = [0, 1, 17, 12345]
     sim = TeamSimulator(scn, len(seeds))
     sim.reset(np.random.default_rng(2024))  # allocate, then overwrite every copy
-    sim.reset_copies(range(len(seeds)), [np.random.default_rng(s) for s in seeds])
+    sim.reset_copies(range(len(seeds)), seeded_states(seeds))
     for b, s in enumerate(seeds):
         one = TeamSimulator(scn, 1)
         one.reset(np.random.default_rng(s))
