@@ -15,8 +15,8 @@ from . import closed_loop as cl
 from .controllers.gradient import pack_gains
 from .controllers.ppc import make_scratch, pack_agents, pack_edges, rho_v0_rule
 from .controllers.ppc import team_desired_velocity as _tdv
-from .dynamics import NX, TeamParameters, pack_state
 from .copy_reset import reset_spec, start_copies
+from .dynamics import NX, TeamParameters, pack_state
 from .scenario import InitialState, Scenario
 
 __all__ = ["TeamSimulator", "CONTROLLERS", "METHODS"]
