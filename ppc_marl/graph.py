@@ -13,7 +13,6 @@ from functools import cached_property
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import breadth_first_order, connected_components
-from scipy.spatial import cKDTree
 
 __all__ = ["Graph", "sensing_edges", "check_tree", "incidence_matrix"]
 
@@ -26,6 +25,8 @@ def sensing_edges(positions: np.ndarray, sensing_range: np.ndarray) -> list[tupl
     positions : (N, 3) array [m]
     sensing_range : (N,) array [m]
     """
+    from scipy.spatial import cKDTree  # imported on use: only explicit formations need it
+
     positions = np.asarray(positions, dtype=float)
     s = np.asarray(sensing_range, dtype=float)
     pairs = cKDTree(positions).query_pairs(r=float(s.max()), output_type="ndarray")

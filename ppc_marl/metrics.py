@@ -8,7 +8,6 @@ Settling and final errors use the recorded samples (one per control period).
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 __all__ = ["rollout_metrics", "settling_time", "pairwise_collisions"]
 
@@ -27,6 +26,8 @@ def pairwise_collisions(p: np.ndarray, radius: np.ndarray) -> int:
 
     p : (R, N, 3); radius : (N,). Uses a k-d tree per sample, O(N log N).
     """
+    from scipy.spatial import cKDTree  # imported on use (memory of env-only processes)
+
     rmax = float(radius.max())
     count = 0
     for frame in p:

@@ -161,20 +161,24 @@ def build_observations(
     euler = np.empty((n, 3))
     e_p = np.empty(m)
     e_q = np.empty((m, 3))
+    rho = np.empty((m, 2))
     for b in range(x.shape[0]):
         team_errors(x[b], edges, edge_f, euler, e_p, e_q)
         observe_team(x[b], t[b], edge_f, ptr, nbr, edg, sgn, n_slots, observe_position, euler,
-                     e_p, e_q, out[b])  # fmt: skip
+                     e_p, e_q, rho, out[b])  # fmt: skip
 
 
 @njit(cache=True)
 def observe_team(xb, tb, edge_f, ptr, nbr, edg, sgn, n_slots, observe_position, euler, e_p,
-                 e_q, out_b) -> None:  # fmt: skip
+                 e_q, rho, out_b) -> None:  # fmt: skip
     """One team's observations (N, size) into ``out_b`` (any float dtype), from its
     state ``xb`` (N, NX) at time ``tb`` and its edge errors ``e_p``, ``e_q`` and Euler
-    angles ``euler`` (from ``team_errors``)."""
+    angles ``euler`` (from ``team_errors``); ``rho`` (M, 2) is scratch."""
     n = xb.shape[0]
     own = 16 + (3 if observe_position else 0)
+    for k in range(edge_f.shape[0]):
+        rho[k, 0] = rho_p_normalized(tb, edge_f[k, 3], edge_f[k, 1], edge_f[k, 2], edge_f[k, 4])
+        rho[k, 1] = rho_exp(tb, edge_f[k, 5], edge_f[k, 6], edge_f[k, 7])
     for i in range(n):
         o = out_b[i]
         o[:] = 0.0
@@ -198,8 +202,7 @@ def observe_team(xb, tb, edge_f, ptr, nbr, edg, sgn, n_slots, observe_position, 
             idx = ptr[i] + s
             j = nbr[idx]
             k = edg[idx]
-            rho_p = rho_p_normalized(tb, edge_f[k, 3], edge_f[k, 1], edge_f[k, 2], edge_f[k, 4])
-            rho_q = rho_exp(tb, edge_f[k, 5], edge_f[k, 6], edge_f[k, 7])
+            rho_p, rho_q = rho[k, 0], rho[k, 1]
             base = own + s * 17
             o[base] = 1.0
             for c in range(3):

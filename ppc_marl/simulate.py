@@ -17,7 +17,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from . import closed_loop as cl
 from .controllers.gradient import gradient_team
@@ -248,6 +247,8 @@ def simulate(
 
 def _run_solve_ivp(sim, controller, n_periods, noise, record_every, rtol, atol, ivp_method, stop):
     """solve_ivp on the continuous closed loop; gusts are held per period as in the RK4 loop."""
+    from scipy.integrate import solve_ivp  # here: 20 MB of imports only this path needs
+
     scn = sim.scenario
     n = scn.n_agents
     ctrl = CONTROLLERS[controller]

@@ -99,6 +99,7 @@ def vec_step(
         noise = np.zeros((1, n, 6))
         clipped = np.zeros((n, 6))
         viol = np.zeros(n)
+        rho = np.zeros((m, 2))
         no_rec = np.zeros((0, n, 13))
         no_rec_u = np.zeros((0, n, 6))
         for b in range(ch * nb // n_chunks, (ch + 1) * nb // n_chunks):
@@ -116,7 +117,7 @@ def vec_step(
                 margins[b] = np.inf
                 team_errors(x[b], edges, edge_f, euler, e_p[b], e_q[b])
                 observe_team(x[b], periods[b] * period, edge_f, ptr, nbr, edg, sgn,
-                             n_slots, observe_position, euler, e_p[b], e_q[b],
+                             n_slots, observe_position, euler, e_p[b], e_q[b], rho,
                              obs[b])  # fmt: skip
                 continue
             for i in range(n):
@@ -149,7 +150,11 @@ def vec_step(
             periods[b] += 1
             diverged = stats[b, STAT_DIVERGED] > 0
             singular = stats[b, STAT_SING_STEPS] > sing_before
-            team_errors(x[b], edges, edge_f, euler, e_p[b], e_q[b])
+            if diverged:
+                team_errors(x[b], edges, edge_f, euler, e_p[b], e_q[b])
+            else:  # the last physics step's bookkeeping computed them at this state
+                e_p[b] = work[3]
+                e_q[b] = work[4]
             _score(e_p[b], e_q[b], clipped, min_mp[b], min_mq[b], min_d2[b], max_d2[b], d_col2,
                    d_con2, rho_p_inf, rho_q_inf, tptr, tedg, weights, team_reward, terms[b],
                    costs[b], flags[b], viol)  # fmt: skip
@@ -168,7 +173,7 @@ def vec_step(
                 obs[b] = 0.0
             else:
                 observe_team(x[b], periods[b] * period, edge_f, ptr, nbr, edg, sgn,
-                             n_slots, observe_position, euler, e_p[b], e_q[b],
+                             n_slots, observe_position, euler, e_p[b], e_q[b], rho,
                              obs[b])  # fmt: skip
             if done[b]:
                 term_obs[b] = obs[b]
@@ -179,7 +184,7 @@ def vec_step(
                     continue
                 team_errors(x[b], edges, edge_f, euler, work[3], work[4])
                 observe_team(x[b], 0.0, edge_f, ptr, nbr, edg, sgn, n_slots, observe_position,
-                             euler, work[3], work[4], obs[b])  # fmt: skip
+                             euler, work[3], work[4], rho, obs[b])  # fmt: skip
 
 
 @njit(cache=True, parallel=True)
@@ -189,11 +194,14 @@ def observe_all(sim, graph, substeps, dt, obs_args, obs, e_p, e_q) -> None:
     edges, edge_f, ptr, nbr, edg, sgn = graph
     n_slots, observe_position = obs_args
     nb, n = x.shape[0], x.shape[1]
+    m = edges.shape[0]
     period = substeps * dt
     n_chunks = min(nb, CHUNKS)
     for ch in prange(n_chunks):
         euler = np.zeros((n, 3))
+        rho = np.zeros((m, 2))
         for b in range(ch * nb // n_chunks, (ch + 1) * nb // n_chunks):
             team_errors(x[b], edges, edge_f, euler, e_p[b], e_q[b])
             observe_team(x[b], periods[b] * period, edge_f, ptr, nbr, edg, sgn,
-                         n_slots, observe_position, euler, e_p[b], e_q[b], obs[b])  # fmt: skip
+                         n_slots, observe_position, euler, e_p[b], e_q[b], rho,
+                         obs[b])  # fmt: skip

@@ -147,6 +147,50 @@ def test_whole_episode_under_ppc_equals_the_parallel_env():
     assert k == max_cycles
 
 
+@pytest.mark.parametrize("terminate_on", [("collision", "connectivity", "singularity",
+                                           "envelope"), ("envelope",), ()])  # fmt: skip
+def test_random_episodes_and_autoresets_equal_the_parallel_envs(terminate_on):
+    """Many short episodes per copy under random actions: every step's observations,
+    rewards, costs, ends and reasons equal the single env's, whose unseeded ``reset()``
+    continues its generator as a copy's autoreset continues the copy's stream."""
+    s, b_n, steps = 30, 3, 120
+    kw = {"terminate_on": terminate_on, "max_cycles": 25}
+    venv = SharedPolicyVecEnv(SCN, n_copies=b_n, seed=s, **kw)
+    obs = venv.reset()
+    envs = []
+    sobs = []
+    for b in range(b_n):
+        env, o = reference_reset(s + b, **kw)
+        envs.append(env)
+        sobs.append(o)
+    agents = envs[0].possible_agents
+    rng = np.random.default_rng(4)
+    ends = 0
+    for k in range(1, steps + 1):
+        a = (rng.uniform(-1.5, 1.5, (b_n * N, 6))).astype(np.float32)  # some saturate
+        obs, rew, dones, infos = venv.step(a)
+        for b, env in enumerate(envs):
+            o, r, te, tr, info = env.step({ag: a[b * N + i] for i, ag in enumerate(agents)})
+            ended = any(te.values()) or any(tr.values())
+            msg = f"step {k}, copy {b}"
+            assert bool(dones[rows(b)].all()) == ended, msg
+            np.testing.assert_allclose(rew[rows(b)], [r[ag] for ag in agents], rtol=1e-6,
+                                       atol=1e-6, err_msg=msg)  # fmt: skip
+            np.testing.assert_array_equal(venv.last_costs[b], [info[ag]["cost"] for ag in agents])
+            np.testing.assert_array_equal(venv.last_saturated[b],
+                                          [info[ag]["saturated"] for ag in agents])  # fmt: skip
+            assert venv.last_reasons[b] == info["agent_0"]["termination_reason"], msg
+            if ended:
+                ends += 1
+                term = np.stack([infos[b * N + i]["terminal_observation"] for i in range(N)])
+                np.testing.assert_array_equal(term, stack(o, agents), err_msg=msg)
+                assert infos[b * N]["termination_reason"] == info["agent_0"]["termination_reason"]
+                o, _ = env.reset()
+            np.testing.assert_array_equal(obs[rows(b)], stack(o, agents), err_msg=msg)
+            sobs[b] = o
+    assert ends >= 2 * b_n, ends  # several autoresets per copy were exercised
+
+
 # ---------------------------------------------------------------------------- autoreset
 def _run_with_tear(s: int, tear_copy: int | None, steps: int, autoreset: bool = True):
     """PPC on every copy except ``tear_copy`` (TEAR there); the per-step outputs."""
