@@ -4,6 +4,7 @@ reference analytic policy."""
 
 import gymnasium as _gymnasium
 
+from .batch_env import FormationBatchEnv
 from .checker import check_env
 from .env import FormationJointEnv, FormationParallelEnv, env, parallel_env, raw_env
 from .graph import Graph
@@ -24,6 +25,7 @@ if "ppc_marl/Formation-v0" not in _gymnasium.registry:
 __version__ = "0.1.0"
 
 __all__ = [
+    "FormationBatchEnv",
     "FormationJointEnv",
     "SharedPolicyVecEnv",
     "FormationParallelEnv",

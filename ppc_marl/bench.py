@@ -3,7 +3,8 @@
 Each figure is the best of a few repetitions after a warm-up (compile excluded),
 except the compile rows, which run in fresh subprocesses with an empty and then a warm
 numba cache. Peers (PettingZoo MPE2, VMAS) are measured in fresh subprocesses of the same
-run when installed; they are never dependencies. Memory is each process's peak RSS.
+run when installed (they are never dependencies), in windows alternating with ours;
+each side keeps its best window. Memory is each process's peak RSS.
 """
 
 from __future__ import annotations
@@ -46,19 +47,30 @@ def _best(fn, repeat: int) -> float:
     return best
 
 
+_FIRST_USE = {
+    "simulate": "ppc_marl.simulate('paper_n4', duration=0.002)",
+    "vec_env": (
+        "v = ppc_marl.SharedPolicyVecEnv('default', n_copies=4, seed=0); v.reset(); "
+        "v.step(np.zeros((v.num_envs, 6), np.float32))"
+    ),
+}
+
+
 def _compile_times() -> dict:
-    code = (
-        "import time; t=time.perf_counter(); import ppc_marl; "
-        "ppc_marl.simulate('paper_n4', duration=0.002); "
-        "print(time.perf_counter()-t)"
-    )
+    """First use (import + compile or cache load + a tiny run) in fresh processes, with an
+    empty numba cache and then with the cache that run left."""
     out = {}
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
-        for label in ("cold_cache_s", "warm_cache_s"):
-            res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
-                                 text=True, check=True)  # fmt: skip
-            out[label] = float(res.stdout.strip().splitlines()[-1])
+        for what, call in _FIRST_USE.items():
+            code = (
+                "import time; t=time.perf_counter(); import numpy as np, ppc_marl; "
+                f"{call}; print(time.perf_counter()-t)"
+            )
+            for label in ("cold_cache_s", "warm_cache_s"):
+                res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                                     text=True, check=True)  # fmt: skip
+                out[f"{what}_{label}"] = float(res.stdout.strip().splitlines()[-1])
     return out
 
 
@@ -176,9 +188,11 @@ def run_bench(out: str | Path | None = "results/bench.json", quick: bool = False
 
     comp = _compile_times()
     res["compile"] = comp
-    rows.append(("first use, empty numba cache (import + compile + tiny run)",
-                 comp["cold_cache_s"], "s"))  # fmt: skip
-    rows.append(("first use, warm numba cache (new process)", comp["warm_cache_s"], "s"))
+    for what, label in (("simulate", "simulate()"), ("vec_env", "SharedPolicyVecEnv")):
+        rows.append((f"first use of {label}, empty numba cache (import + compile + tiny run)",
+                     comp[f"{what}_cold_cache_s"], "s"))  # fmt: skip
+        rows.append((f"first use of {label}, warm numba cache (new process)",
+                     comp[f"{what}_warm_cache_s"], "s"))  # fmt: skip
 
     simulate("paper_n4", duration=0.01)  # warm-up in this process
     t_paper = _best(lambda: simulate("paper_n4", duration=10.0, method="continuous"), repeat)
@@ -216,23 +230,34 @@ def run_bench(out: str | Path | None = "results/bench.json", quick: bool = False
     res["n1000_over_n10"] = per_agent[1000] / per_agent[10]
     rows.append(("ratio N=1000 / N=10 per agent-step", res["n1000_over_n10"], "x"))
 
-    secs = 1.0 if quick else 3.0
-    env_sps = _env_steps_per_s(secs)
-    mpe = _in_subprocess("_mpe2_steps_per_s", secs)
+    # each comparison with a peer alternates windows of ours and the peer's, `rounds`
+    # times, and keeps the best of each: slow phases of a shared machine hit both sides
+    secs = 1.0 if quick else 2.0
+    rounds = 1 if quick else 3
+    env_sps = mpe = 0.0
+    for _ in range(rounds):
+        env_sps = max(env_sps, _env_steps_per_s(secs))
+        mpe = max(mpe, _in_subprocess("_mpe2_steps_per_s", secs) or 0.0)
+    mpe = mpe or None
     res["env_steps_per_s"] = {"ppc_marl_default_ppc": env_sps, "mpe2_simple_spread_n3": mpe}
     rows.append(("ParallelEnv default, PPC acting: env-steps/s", env_sps, "1/s"))
     if mpe:
         rows.append(("PettingZoo MPE2 simple_spread N=3, random actions: env-steps/s", mpe, "1/s"))
         rows.append(("ratio ppc_marl / MPE2", env_sps / mpe, "x"))
     copies = 256 if quick else 1024
-    vec_rand = _vec_agent_steps_per_s(copies, secs, "random")
-    vec_ppc = _vec_agent_steps_per_s(copies, secs, "ppc")
-    # VMAS's loop never resets; the same here: no early termination, no resets
-    vec_noterm = _vec_agent_steps_per_s(copies, secs, "random", terminate_on=())
-    vmas_sps = _in_subprocess("_vmas_agent_steps_per_s", copies, secs)
+    vec_rand = vec_noterm = vmas_sps = 0.0
+    for _ in range(rounds):
+        vec_rand = max(vec_rand, _vec_agent_steps_per_s(copies, secs, "random"))
+        vmas_sps = max(vmas_sps, _in_subprocess("_vmas_agent_steps_per_s", copies, secs) or 0.0)
+        # VMAS's loop never resets; the same here: no early termination, no resets
+        vec_noterm = max(vec_noterm, _vec_agent_steps_per_s(copies, secs, "random",
+                                                            terminate_on=()))  # fmt: skip
+    vmas_sps = vmas_sps or None
+    vec_ppc = max(_vec_agent_steps_per_s(copies, secs, "ppc") for _ in range(rounds))
     res["vec_agent_steps_per_s"] = {"copies": copies, "random": vec_rand, "ppc": vec_ppc,
                                     "random_no_termination": vec_noterm,
                                     "vmas_navigation_4_agents": vmas_sps}  # fmt: skip
+    res["peer_rounds"] = rounds
     rows.append((f"SharedPolicyVecEnv {copies} x 4, random actions: agent-steps/s", vec_rand,
                  "1/s"))  # fmt: skip
     rows.append((f"SharedPolicyVecEnv {copies} x 4, PPC actions: agent-steps/s", vec_ppc, "1/s"))
@@ -244,10 +269,11 @@ def run_bench(out: str | Path | None = "results/bench.json", quick: bool = False
         rows.append(("ratio ppc_marl (random) / VMAS", vec_rand / vmas_sps, "x"))
         rows.append(("ratio ppc_marl (random, no termination) / VMAS", vec_noterm / vmas_sps,
                      "x"))  # fmt: skip
-    mem_vec = _rss_mb(
-        "import ppc_marl\nv = ppc_marl.SharedPolicyVecEnv('default', n_copies=1024, seed=0)\n"
-        "o = v.reset()\nfor _ in range(20): v.step(np.zeros((v.num_envs, 6), np.float32))"
-    )
+    steps20 = "o = v.reset()\nfor _ in range(20): v.step(np.zeros((v.num_envs, 6), np.float32))"
+    mem_batch = _rss_mb("import ppc_marl\nv = ppc_marl.FormationBatchEnv('default', "
+                        "n_copies=1024, seed=0)\n" + steps20)  # fmt: skip
+    mem_vec = _rss_mb("import ppc_marl\nv = ppc_marl.SharedPolicyVecEnv('default', "
+                      "n_copies=1024, seed=0)\n" + steps20)  # fmt: skip
     mem_base = _rss_mb("import ppc_marl, stable_baselines3")
     mem_big = _rss_mb(
         "import ppc_marl\ne = ppc_marl.parallel_env(ppc_marl.random_tree_scenario(1000, seed=1))\n"
@@ -255,9 +281,11 @@ def run_bench(out: str | Path | None = "results/bench.json", quick: bool = False
         "for a in e.agents})"
     )
     mem_core = _rss_mb("import ppc_marl")
-    res["memory_mb"] = {"vec_1024x4": mem_vec, "imports_with_sb3": mem_base,
-                        "env_n1000": mem_big, "imports_core": mem_core}  # fmt: skip
-    rows.append(("peak RSS, vec env 1024 x 4 (process, SB3 + torch imported)", mem_vec, "MB"))
+    res["memory_mb"] = {"batch_env_1024x4": mem_batch, "vec_env_1024x4": mem_vec,
+                        "imports_with_sb3": mem_base, "env_n1000": mem_big,
+                        "imports_core": mem_core}  # fmt: skip
+    rows.append(("peak RSS, FormationBatchEnv 1024 x 4 (process, no SB3/torch)", mem_batch, "MB"))
+    rows.append(("peak RSS, SharedPolicyVecEnv 1024 x 4 (process, SB3 + torch)", mem_vec, "MB"))
     rows.append(("  of which imports alone (ppc_marl + stable_baselines3)", mem_base, "MB"))
     rows.append(("peak RSS, ParallelEnv N=1000 (process)", mem_big, "MB"))
     rows.append(("  of which imports alone (ppc_marl)", mem_core, "MB"))

@@ -140,7 +140,7 @@ class _ObsPolicy:
         if not hasattr(base, "layout") or not hasattr(base, "scenario"):
             raise TypeError(
                 f"{type(self).__name__} needs a ppc_marl environment (ParallelEnv, AEC, joint "
-                f"view or SharedPolicyVecEnv), got {type(env).__name__}"
+                f"view, FormationBatchEnv or SharedPolicyVecEnv), got {type(env).__name__}"
             )
         self.scenario = base.scenario
         self.layout = base.layout

@@ -1,4 +1,4 @@
-"""The compiled step of :class:`~ppc_marl.vec_env.SharedPolicyVecEnv`, all copies at once.
+"""The compiled step of :class:`~ppc_marl.batch_env.FormationBatchEnv`, all copies at once.
 
 Per copy, in parallel over chunks of copies and with no Python work per copy: clip and
 scale the actions, draw the period's gust noise from the copy's own stream, run the

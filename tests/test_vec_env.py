@@ -8,11 +8,14 @@ the vec env itself.
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 import torch
 from stable_baselines3 import PPO
-from stable_baselines3.common.vec_env import VecCheckNan, VecMonitor
+from stable_baselines3.common.vec_env import VecCheckNan, VecEnv, VecMonitor
 
 import ppc_marl
 from ppc_marl.vec_env import SharedPolicyVecEnv
@@ -189,6 +192,29 @@ def test_random_episodes_and_autoresets_equal_the_parallel_envs(terminate_on):
             np.testing.assert_array_equal(obs[rows(b)], stack(o, agents), err_msg=msg)
             sobs[b] = o
     assert ends >= 2 * b_n, ends  # several autoresets per copy were exercised
+
+
+def test_batch_env_is_the_vec_env_without_sb3():
+    """``FormationBatchEnv`` steps exactly as ``SharedPolicyVecEnv`` (same class body), and
+    a process using it never imports stable-baselines3 or torch."""
+    a_env = ppc_marl.FormationBatchEnv(SCN, n_copies=2, seed=3)
+    v_env = SharedPolicyVecEnv(SCN, n_copies=2, seed=3)
+    assert not isinstance(a_env, VecEnv) and isinstance(v_env, VecEnv)
+    assert a_env.num_envs == v_env.num_envs and a_env.observation_space == v_env.observation_space
+    np.testing.assert_array_equal(a_env.reset(), v_env.reset())
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        act = rng.uniform(-1, 1, (a_env.num_envs, 6)).astype(np.float32)
+        for x, y in zip(a_env.step(act)[:3], v_env.step(act)[:3], strict=True):
+            np.testing.assert_array_equal(x, y)
+    code = (
+        "import sys, numpy as np, ppc_marl\n"
+        "v = ppc_marl.FormationBatchEnv('default', n_copies=2, seed=0)\n"
+        "v.reset(); v.step(np.zeros((v.num_envs, 6), np.float32))\n"
+        "print(sorted(m for m in ('torch', 'stable_baselines3') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "[]"
 
 
 # ---------------------------------------------------------------------------- autoreset
