@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from .closed_loop import STAT_T_COLL, STAT_T_CONN, STAT_T_VIOL, max_degree
 from .controllers.ppc import team_desired_velocity
@@ -76,19 +76,17 @@ def start_copy(b, st, spec, graph, state, rho_v0_gain, rho_v0_offset, scratch, v
     return True
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def start_copies(copies, streams, spec, graph, state, rho_v0_gain, rho_v0_offset, failed):
     """:func:`start_copy` for every copy in ``copies`` (K,), copy ``b`` from ``streams[b]``;
-    ``failed`` (K,) is set where no formation was found."""
+    ``failed`` (K,) is set where no formation was found. Serial: a few microseconds per
+    copy, and a parallel kernel would add seconds to the first compile."""
     n = state[0].shape[1]
     m = graph[0].shape[0]
-    kmax = max_degree(graph[2])
-    n_chunks = min(copies.shape[0], 64)
-    for c in prange(n_chunks):
-        scratch = np.zeros((n + m + 3 * kmax, 6))
-        vdes = np.zeros((n, 6))
-        counters = np.zeros(3)
-        for k in range(c * copies.shape[0] // n_chunks, (c + 1) * copies.shape[0] // n_chunks):
-            b = copies[k]
-            failed[k] = not start_copy(b, streams[b], spec, graph, state, rho_v0_gain,
-                                       rho_v0_offset, scratch, vdes, counters)  # fmt: skip
+    scratch = np.zeros((n + m + 3 * max_degree(graph[2]), 6))
+    vdes = np.zeros((n, 6))
+    counters = np.zeros(3)
+    for k in range(copies.shape[0]):
+        b = copies[k]
+        failed[k] = not start_copy(b, streams[b], spec, graph, state, rho_v0_gain,
+                                   rho_v0_offset, scratch, vdes, counters)  # fmt: skip

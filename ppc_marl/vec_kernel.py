@@ -187,21 +187,17 @@ def vec_step(
                              euler, work[3], work[4], rho, obs[b])  # fmt: skip
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def observe_all(sim, graph, substeps, dt, obs_args, obs, e_p, e_q) -> None:
-    """Every copy's observations (B, N, size) and edge errors at its current state."""
+    """Every copy's observations (B, N, size) and edge errors at its current state
+    (after a ``reset()``; serial, as it is rare)."""
     x, periods = sim[0], sim[12]
     edges, edge_f, ptr, nbr, edg, sgn = graph
     n_slots, observe_position = obs_args
-    nb, n = x.shape[0], x.shape[1]
-    m = edges.shape[0]
+    euler = np.zeros((x.shape[1], 3))
+    rho = np.zeros((edges.shape[0], 2))
     period = substeps * dt
-    n_chunks = min(nb, CHUNKS)
-    for ch in prange(n_chunks):
-        euler = np.zeros((n, 3))
-        rho = np.zeros((m, 2))
-        for b in range(ch * nb // n_chunks, (ch + 1) * nb // n_chunks):
-            team_errors(x[b], edges, edge_f, euler, e_p[b], e_q[b])
-            observe_team(x[b], periods[b] * period, edge_f, ptr, nbr, edg, sgn,
-                         n_slots, observe_position, euler, e_p[b], e_q[b], rho,
-                         obs[b])  # fmt: skip
+    for b in range(x.shape[0]):
+        team_errors(x[b], edges, edge_f, euler, e_p[b], e_q[b])
+        observe_team(x[b], periods[b] * period, edge_f, ptr, nbr, edg, sgn, n_slots,
+                     observe_position, euler, e_p[b], e_q[b], rho, obs[b])  # fmt: skip
