@@ -297,7 +297,7 @@ class FormationParallelEnv(ParallelEnv):
                 "step() called after every agent is done (terminated or truncated); call reset()"
             )
         raw = self._validate_actions(actions)  # raises before anything changes
-        clipped = np.clip(raw, self._low, self._high)
+        clipped = np.minimum(np.maximum(raw, self._low), self._high)  # np.clip's dispatch is slow
         saturated = (clipped != raw).any(axis=1)
         u = clipped * self.action_scale
         sim = self.sim

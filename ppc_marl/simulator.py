@@ -59,11 +59,13 @@ class TeamSimulator:
         self._scratch = make_scratch(scenario.n_agents, scenario.n_edges, g.max_degree)
         self.x = np.zeros((self.batch, scenario.n_agents, NX))
         self.periods = np.zeros(self.batch, dtype=np.int64)
+        self._substeps = scenario.substeps
+        self._period = scenario.substeps * scenario.dt  # the control period as the loop steps it
 
     @property
     def t(self) -> np.ndarray:
         """Time of each copy since its episode started, (B,) [s]."""
-        return self.periods * (self.scenario.substeps * self.scenario.dt)
+        return self.periods * self._period
 
     # ------------------------------------------------------------------ episode
     def reset(
@@ -186,7 +188,7 @@ class TeamSimulator:
         if not hasattr(self, "_no_rec"):
             self._no_rec = (np.zeros((0, 1, 1, NX)), np.zeros((0, 1, 1, 6)))
         cl.closed_loop_kernel(self.batch)(
-            self.x, self.t, 1, scn.substeps, scn.dt, cl.ZOH, cl.EXTERNAL,
+            self.x, self.t, 1, self._substeps, scn.dt, cl.ZOH, cl.EXTERNAL,
             self.edges, self.edge_f, self.ptr, self.nbr, self.edg, self.sgn, self.agent_f,
             self.rho_v0, self.gains, self.u_max, u.reshape((1,) + self.x.shape[:2] + (6,)),
             self.team.params, self.gust, self.team.gust_sigma, self.gust_decay,
