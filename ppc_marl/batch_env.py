@@ -93,8 +93,7 @@ class FormationBatchEnv:
         self._streams = seeded_states(self._copy_seeds)  # (B, STATE_SIZE), one per copy
         self._obs_dtype = t.obs_dtype
         sim = self.sim
-        self._box = (t._low.astype(float), t._high.astype(float), t.action_scale.astype(float),
-                     t.action_scale_is_limit.astype(float))  # fmt: skip
+        self._box = t._box
         self._dyn = (scn.substeps, scn.dt, sim.agent_f, sim.gains, sim.u_max, sim.gust_decay,
                      scn.gust_clip, scn.gravity, sim.d_col2, sim.d_con2, sim.theta_max,
                      scn.rho_v0_gain, scn.rho_v0_offset)  # fmt: skip

@@ -14,6 +14,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec, parallel_to_aec_wrapper
 
+from .actions import action_box, clip_and_scale
 from .closed_loop import STAT_DIVERGED, STAT_SING_STEPS
 from .controllers.ppc import team_errors
 from .dynamics import unpack_state
@@ -164,6 +165,7 @@ class FormationParallelEnv(ParallelEnv):
         self.action_spaces = {
             a: spaces.Box(self._low, self._high, dtype=np.float32) for a in self.possible_agents
         }
+        self._box = action_box(self)
         self.state_space = spaces.Box(-np.inf, np.inf, (scn.n_agents * 12 + 1,), np.float32)
         self.sim = TeamSimulator(scn, 1)
         self._obs = np.zeros((1, scn.n_agents, self.layout.size))
@@ -187,6 +189,13 @@ class FormationParallelEnv(ParallelEnv):
             )
             for e in self._agent_edges
         ]  # fmt: skip
+        # the same for all agents at once, agent i's rows being [ptr[i], ptr[i + 1]): one
+        # gather per info field and step instead of one per agent
+        size = lay.size
+        self._slot_rows = [(int(ptr[i]), int(ptr[i + 1])) for i in range(scn.n_agents)]
+        self._csr_edges = edg.copy()
+        self._xi_p_flat = np.concatenate([i * size + ix[0] for i, ix in enumerate(self._xi_index)])
+        self._xi_q_flat = np.concatenate([i * size + ix[1] for i, ix in enumerate(self._xi_index)])
         if self.render_mode == "human":
             self._make_renderer()
 
@@ -297,9 +306,9 @@ class FormationParallelEnv(ParallelEnv):
                 "step() called after every agent is done (terminated or truncated); call reset()"
             )
         raw = self._validate_actions(actions)  # raises before anything changes
-        clipped = np.minimum(np.maximum(raw, self._low), self._high)  # np.clip's dispatch is slow
-        saturated = (clipped != raw).any(axis=1)
-        u = clipped * self.action_scale
+        n = self.scenario.n_agents
+        actions_norm, u, saturated = np.empty((n, 6)), np.empty((n, 6)), np.empty(n, bool)
+        clip_and_scale(raw, *self._box, actions_norm, u, saturated)
         sim = self.sim
         sing_before = sim.stats[0, STAT_SING_STEPS]
         sim.min_mp.fill(np.inf)
@@ -312,7 +321,6 @@ class FormationParallelEnv(ParallelEnv):
         diverged = bool(sim.stats[0, STAT_DIVERGED])
         singular = bool(sim.stats[0, STAT_SING_STEPS] > sing_before)
         team_errors(sim.x[0], sim.edges, sim.edge_f, self._scratch_euler, self._e_p, self._e_q)
-        actions_norm = clipped * self.action_scale_is_limit
         out = self.task.evaluate(self._e_p, self._e_q, actions_norm, sim.min_mp[0], sim.min_mq[0],
                                  sim.min_d2[0], sim.max_d2[0], singular, diverged)  # fmt: skip
         mp, mq = sim.min_mp[0].copy(), sim.min_mq[0].copy()
@@ -334,19 +342,21 @@ class FormationParallelEnv(ParallelEnv):
         viol_l = out.agent_violations.tolist()
         t_now = float(sim.t[0])
         names = self.task.term_names
+        flat = obs_arr.reshape(-1)
+        xi_p, xi_q = flat[self._xi_p_flat], flat[self._xi_q_flat]
+        mp_rows, mq_rows = mp[self._csr_edges], mq[self._csr_edges]
         rewards, infos = {}, {}
         for a in live:
             i = self._index[a]
-            mine = self._agent_edges[i]
-            o = obs_arr[i]
+            lo, hi = self._slot_rows[i]
             rewards[a] = rewards_l[i]
             infos[a] = {
                 "reward_terms": dict(zip(names, terms[i], strict=True)),
                 "cost": costs_l[i],
-                "xi_p": o[self._xi_index[i][0]],
-                "xi_q": o[self._xi_index[i][1]],
-                "margin_p": mp[mine],
-                "margin_q": mq[mine],
+                "xi_p": xi_p[lo:hi],
+                "xi_q": xi_q[lo:hi],
+                "margin_p": mp_rows[lo:hi],
+                "margin_q": mq_rows[lo:hi],
                 "saturated": sat_l[i],
                 "envelope_violated": viol_l[i] > 0,
                 "termination_reason": out.reason,

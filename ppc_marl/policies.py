@@ -199,9 +199,13 @@ class PPCPolicy(_ObsPolicy):
         self._rows_idx = None
 
     def _compute(self, rows: np.ndarray, idx: np.ndarray) -> np.ndarray:
-        if self._rho_v0.shape[0] != rows.shape[0] or not np.array_equal(self._rows_idx, idx):
+        if idx is not self._rows_idx and (
+            self._rho_v0.shape[0] != rows.shape[0] or not np.array_equal(self._rows_idx, idx)
+        ):
             self._rho_v0 = np.full((rows.shape[0], 6), np.nan)
-            self._rows_idx = idx.copy()
+            # act() passes its one all-agents index array: kept as is, later calls skip the
+            # comparison; other index arrays are callers' and copied
+            self._rows_idx = idx if idx is self._all_idx else idx.copy()
         out = np.empty((rows.shape[0], 6))
         s = self.scenario
         lay = self.layout

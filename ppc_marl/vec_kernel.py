@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from .actions import clip_and_scale
 from .closed_loop import (
     EXTERNAL,
     STAT_DIVERGED,
@@ -120,16 +121,8 @@ def vec_step(
                              n_slots, observe_position, euler, e_p[b], e_q[b], rho,
                              obs[b])  # fmt: skip
                 continue
-            for i in range(n):
-                sat = False
-                for c in range(6):
-                    a = actions[b, i, c]
-                    v = min(max(a, low[c]), high[c])
-                    sat = sat or v != a
-                    clipped[i, c] = v * limit[c]
-                    u_ext[0, i, c] = v * scale[c]
-                    u_out[b, i, c] = v * scale[c]
-                saturated[b, i] = sat
+            clip_and_scale(actions[b], low, high, scale, limit, clipped, u_ext[0], saturated[b])
+            u_out[b] = u_ext[0]
             min_mp[b] = np.inf
             min_mq[b] = np.inf
             min_d2[b] = np.inf
