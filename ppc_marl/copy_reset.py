@@ -35,13 +35,18 @@ def reset_spec(scn, gust_on: bool) -> tuple:
     if not scn.is_sampled:
         st = scn.explicit_initial_state()
         init = np.concatenate([st.p, st.q, st.v, st.omega], axis=1).astype(float)
-    lo, hi = scn.distance_range
+    if scn.is_sampled:
+        lo, hi = scn.distance_range
+        draw = (scn.clearance, lo, hi, scn.attitude_range, scn.attitude_spread, scn.speed_range,
+                scn.angular_speed_range)  # fmt: skip
+    else:  # the formation is given: the sampling fields are unset and unused
+        draw = (0.0,) * 7
+    clearance, lo, hi, att_range, spread, speed, ang_speed = (float(v) for v in draw)
     return (
         not scn.is_sampled, np.ascontiguousarray(init), ptr, nbr, edge, sign,
-        np.asarray(scn.radius, dtype=float), float(scn.clearance), float(lo), float(hi),
-        np.ascontiguousarray(scn.q_des, dtype=float), float(scn.attitude_range),
-        float(scn.attitude_spread), math.pi / 2 - scn.singularity_margin,
-        float(scn.speed_range), float(scn.angular_speed_range), ranges, bool(gust_on),
+        np.asarray(scn.radius, dtype=float), clearance, lo, hi,
+        np.ascontiguousarray(scn.q_des, dtype=float), att_range, spread,
+        math.pi / 2 - scn.singularity_margin, speed, ang_speed, ranges, bool(gust_on),
         float(scn.gust_clip),
     )  # fmt: skip
 

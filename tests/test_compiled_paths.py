@@ -376,11 +376,13 @@ def test_parallel_kernel_equals_serial_bitwise(monkeypatch):
     [
         ppc_marl.load_scenario("default"),
         ppc_marl.random_tree_scenario(7, seed=2),
+        ppc_marl.load_scenario("paper_n4"),
     ],
-    ids=["default", "random_tree_n7"],
+    ids=["default", "random_tree_n7", "paper_n4_explicit_formation"],
 )
 def test_reset_copies_equals_one_copy_reset(scn):
-    assert scn.is_sampled  # the compiled per-copy draw path
+    """The compiled episode start (formation drawn, or given by the scenario) against the
+    one-copy ``reset`` with a NumPy generator of the same seed."""
     seeds = [0, 1, 17, 12345]
     sim = TeamSimulator(scn, len(seeds))
     sim.reset(np.random.default_rng(2024))  # allocate, then overwrite every copy

@@ -194,6 +194,36 @@ def test_random_episodes_and_autoresets_equal_the_parallel_envs(terminate_on):
     assert ends >= 2 * b_n, ends  # several autoresets per copy were exercised
 
 
+@pytest.mark.parametrize("name", ["paper_n4", "star_n5"])
+def test_other_scenarios_step_and_autoreset_as_the_parallel_env(name):
+    """A scenario with a given formation (paper_n4) and one with degree-4 slots
+    (star_n5): observations, rewards and ends over several autoresets."""
+    s, b_n = 2, 2
+    kw = {"max_cycles": 8}
+    venv = ppc_marl.FormationBatchEnv(name, n_copies=b_n, seed=s, **kw)
+    obs = venv.reset()
+    n = venv.n_agents
+    envs, refs = [], []
+    for b in range(b_n):
+        env = ppc_marl.parallel_env(name, **kw)
+        refs.append(env.reset(seed=s + b)[0])
+        envs.append(env)
+    agents = envs[0].possible_agents
+    rng = np.random.default_rng(1)
+    for k in range(20):
+        a = rng.uniform(-0.3, 0.3, (b_n * n, 6)).astype(np.float32)
+        obs, rew, dones, _ = venv.step(a)
+        for b, env in enumerate(envs):
+            o, r, te, tr, _ = env.step({ag: a[b * n + i] for i, ag in enumerate(agents)})
+            ended = any(te.values()) or any(tr.values())
+            assert bool(dones[b * n : (b + 1) * n].all()) == ended, (k, b)
+            np.testing.assert_allclose(rew[b * n : (b + 1) * n], [r[ag] for ag in agents],
+                                       rtol=1e-6, atol=1e-6)  # fmt: skip
+            if ended:
+                o, _ = env.reset()
+            np.testing.assert_array_equal(obs[b * n : (b + 1) * n], stack(o, agents))
+
+
 def test_batch_env_is_the_vec_env_without_sb3():
     """``FormationBatchEnv`` steps exactly as ``SharedPolicyVecEnv`` (same class body), and
     a process using it never imports stable-baselines3 or torch."""
