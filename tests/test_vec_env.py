@@ -194,12 +194,18 @@ def test_random_episodes_and_autoresets_equal_the_parallel_envs(terminate_on):
     assert ends >= 2 * b_n, ends  # several autoresets per copy were exercised
 
 
-@pytest.mark.parametrize("name", ["paper_n4", "star_n5"])
-def test_other_scenarios_step_and_autoreset_as_the_parallel_env(name):
-    """A scenario with a given formation (paper_n4) and one with degree-4 slots
-    (star_n5): observations, rewards and ends over several autoresets."""
+@pytest.mark.parametrize(
+    ("name", "options"),
+    [("paper_n4", {}), ("star_n5", {}),
+     ("default", {"observe_position": True, "team_reward": True, "obs_dtype": np.float64})],
+    ids=["paper_n4", "star_n5", "default_position_team_float64"],
+)  # fmt: skip
+def test_other_scenarios_step_and_autoreset_as_the_parallel_env(name, options):
+    """A scenario with a given formation (paper_n4), one with degree-4 slots (star_n5)
+    and the other observation/reward options: observations, rewards and ends over
+    several autoresets."""
     s, b_n = 2, 2
-    kw = {"max_cycles": 8}
+    kw = {"max_cycles": 8, **options}
     venv = ppc_marl.FormationBatchEnv(name, n_copies=b_n, seed=s, **kw)
     obs = venv.reset()
     n = venv.n_agents
