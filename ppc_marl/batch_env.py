@@ -39,8 +39,8 @@ from .env import FormationParallelEnv
 from .rng import seeded_states
 from .scenario import Scenario
 from .simulator import TeamSimulator
-from .task import TERMINATION_REASONS
-from .vec_kernel import REASONS, observe_all, vec_step
+from .task import REASON_CODES
+from .vec_kernel import observe_all, vec_step
 
 __all__ = ["FormationBatchEnv"]
 
@@ -97,11 +97,9 @@ class FormationBatchEnv:
         self._dyn = (scn.substeps, scn.dt, sim.agent_f, sim.gains, sim.u_max, sim.gust_decay,
                      scn.gust_clip, scn.gravity, sim.d_col2, sim.d_con2, sim.theta_max,
                      scn.rho_v0_gain, scn.rho_v0_offset)  # fmt: skip
-        on = t.task.terminate_on
-        term_on = np.array([r in on for r in TERMINATION_REASONS], dtype=bool)
         task = t.task
         self._task = (scn.rho_p_inf, scn.rho_q_inf, task._ptr, task._edg, task._w,
-                      task.team_reward, term_on)  # fmt: skip
+                      task.team_reward, task.term_on)  # fmt: skip
         self._obs_args = (self.layout.n_slots, self.layout.observe_position)
         self._done_copies = np.zeros(b, bool)
         self._actions = None
@@ -220,7 +218,7 @@ class FormationBatchEnv:
             trunc_l = truncated.tolist()
             reason_l = reason.tolist()
             for c in finished.tolist():
-                why = REASONS[reason_l[c]]
+                why = REASON_CODES[reason_l[c]]
                 for i in range(n):
                     e = c * n + i
                     infos[e] = {
@@ -237,7 +235,7 @@ class FormationBatchEnv:
     @property
     def last_reasons(self) -> list:
         """Each copy's termination reason at the last step (None: it went on)."""
-        return [REASONS[r] for r in self._reason.tolist()]
+        return [REASON_CODES[r] for r in self._reason.tolist()]
 
     def close(self) -> None:
         self.template.close()

@@ -25,9 +25,18 @@ from dataclasses import dataclass, fields
 import numpy as np
 from numba import njit
 
-__all__ = ["RewardWeights", "FormationTask", "StepOutcome", "TERMINATION_REASONS"]
+__all__ = [
+    "RewardWeights",
+    "FormationTask",
+    "StepOutcome",
+    "TERMINATION_REASONS",
+    "REASON_CODES",
+    "end_reason",
+]
 
 TERMINATION_REASONS = ("collision", "connectivity", "singularity", "envelope")
+#: Codes of :func:`end_reason` (0: the episode goes on), in order of precedence.
+REASON_CODES = (None, "diverged", *TERMINATION_REASONS)
 TERM_NAMES = ("distance", "orientation", "effort", "envelope", "constraint", "band")
 
 
@@ -86,6 +95,34 @@ def _score(e_p, e_q, actions, min_mp, min_mq, min_d2, max_d2, d_col2, d_con2, rh
                 terms[r, i] = mean
 
 
+@njit(cache=True)
+def _any_flag(flags, col) -> bool:
+    for k in range(flags.shape[0]):
+        if flags[k, col] > 0:
+            return True
+    return False
+
+
+@njit(cache=True)
+def end_reason(diverged, flags, singular, term_on) -> int:
+    """Why the episode ends, as an index of ``REASON_CODES`` (0: it goes on).
+
+    flags : (M, 3) from ``_score``; term_on : (4,) bool, ``TERMINATION_REASONS`` enabled.
+    Divergence always ends it; then collision, connectivity, singularity, envelope.
+    """
+    if diverged:
+        return 1
+    if term_on[0] and _any_flag(flags, 1):
+        return 2
+    if term_on[1] and _any_flag(flags, 2):
+        return 3
+    if term_on[2] and singular:
+        return 4
+    if term_on[3] and _any_flag(flags, 0):
+        return 5
+    return 0
+
+
 @dataclass(frozen=True)
 class RewardWeights:
     """Weights of the reward terms (see the module docstring); all must be >= 0."""
@@ -128,15 +165,6 @@ class StepOutcome:
     reason: str | None
 
 
-@njit(cache=True)
-def _score_batch(e_p, e_q, actions, min_mp, min_mq, min_d2, max_d2, d_col2, d_con2, rho_p_inf,
-                 rho_q_inf, ptr, edg, w, team, terms, costs, flags, viol_count):  # fmt: skip
-    for b in range(e_p.shape[0]):
-        _score(e_p[b], e_q[b], actions[b], min_mp[b], min_mq[b], min_d2[b], max_d2[b], d_col2,
-               d_con2, rho_p_inf, rho_q_inf, ptr, edg, w, team, terms[b], costs[b], flags[b],
-               viol_count[b])  # fmt: skip
-
-
 class FormationTask:
     """Rewards, costs and termination of a scenario's formation task.
 
@@ -167,6 +195,8 @@ class FormationTask:
         self._d_col2 = scenario.d_col**2
         self._d_con2 = scenario.d_con**2
         self._w = np.array([getattr(self.weights, k) for k in TERM_NAMES], dtype=float)
+        #: (4,) bool: which of ``TERMINATION_REASONS`` end an episode
+        self.term_on = np.array([r in self.terminate_on for r in TERMINATION_REASONS])
 
     def evaluate(self, e_p, e_q, actions, min_mp, min_mq, min_d2, max_d2, singular, diverged):
         """Score one control period.
@@ -188,53 +218,9 @@ class FormationTask:
         violated = flags[:, 0] > 0
         collided = flags[:, 1] > 0
         disconnected = flags[:, 2] > 0
-        reason = None
-        if diverged:
-            reason = "diverged"
-        elif "collision" in self.terminate_on and collided.any():
-            reason = "collision"
-        elif "connectivity" in self.terminate_on and disconnected.any():
-            reason = "connectivity"
-        elif "singularity" in self.terminate_on and singular:
-            reason = "singularity"
-        elif "envelope" in self.terminate_on and violated.any():
-            reason = "envelope"
+        reason = REASON_CODES[end_reason(bool(diverged), flags, bool(singular), self.term_on)]
         return StepOutcome(rewards, terms, costs, violated, collided, disconnected, viol_count,
                            reason is not None, reason)  # fmt: skip
-
-    def evaluate_batch(self, e_p, e_q, actions, min_mp, min_mq, min_d2, max_d2, singular,
-                       diverged):  # fmt: skip
-        """:meth:`evaluate` for B copies at once (arrays gain a leading B axis).
-
-        Returns ``(rewards (B, N), terms (B, 6, N), costs (B, N), flags (B, M, 3),
-        terminated (B,), reasons)`` with ``reasons`` a list of str or None.
-        """
-        s = self.scenario
-        nb = e_p.shape[0]
-        terms = np.zeros((nb, 6, s.n_agents))
-        costs = np.zeros((nb, s.n_agents))
-        flags = np.zeros((nb, s.n_edges, 3))
-        viol = np.zeros((nb, s.n_agents))
-        _score_batch(e_p, e_q, actions, min_mp, min_mq, min_d2, max_d2, self._d_col2,
-                     self._d_con2, s.rho_p_inf, s.rho_q_inf, self._ptr, self._edg, self._w,
-                     self.team_reward, terms, costs, flags, viol)  # fmt: skip
-        rewards = terms.sum(axis=1)
-        on = self.terminate_on
-        conds = [("diverged", np.asarray(diverged, bool))]
-        conds.append(("collision", flags[:, :, 1].any(axis=1) if "collision" in on else None))
-        conds.append(("connectivity", flags[:, :, 2].any(axis=1) if "connectivity" in on else None))
-        conds.append(("singularity", np.asarray(singular, bool) if "singularity" in on else None))
-        conds.append(("envelope", flags[:, :, 0].any(axis=1) if "envelope" in on else None))
-        terminated = np.zeros(nb, bool)
-        reasons: list = [None] * nb
-        for name, cond in conds:
-            if cond is None:
-                continue
-            new = cond & ~terminated
-            for b in np.flatnonzero(new):
-                reasons[b] = name
-            terminated |= cond
-        return rewards, terms, costs, flags, terminated, reasons
 
     @property
     def term_names(self) -> tuple[str, ...]:

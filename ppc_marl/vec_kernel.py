@@ -27,40 +27,12 @@ from .controllers.ppc import team_errors
 from .copy_reset import start_copy
 from .observation import observe_team
 from .rng import standard_normal
-from .task import _score
+from .task import _score, end_reason
 
-__all__ = ["vec_step", "observe_all", "REASONS"]
-
-#: Termination reason codes of ``vec_step``'s ``reason`` output (0: the episode goes on).
-REASONS = (None, "diverged", "collision", "connectivity", "singularity", "envelope")
+__all__ = ["vec_step", "step_copies", "observe_all"]
 
 #: Chunks of copies handed to the threads.
 CHUNKS = 64
-
-
-@njit(cache=True)
-def _any_flag(flags, col) -> bool:
-    for k in range(flags.shape[0]):
-        if flags[k, col] > 0:
-            return True
-    return False
-
-
-@njit(cache=True)
-def _end_reason(diverged, flags, singular, term_on) -> int:
-    """The first reason in ``REASONS`` order that applies; ``term_on`` (4,) enables
-    collision, connectivity, singularity and envelope. 0 when none applies."""
-    if diverged:
-        return 1
-    if term_on[0] and _any_flag(flags, 1):
-        return 2
-    if term_on[1] and _any_flag(flags, 2):
-        return 3
-    if term_on[2] and singular:
-        return 4
-    if term_on[3] and _any_flag(flags, 0):
-        return 5
-    return 0
 
 
 @njit(cache=True)
@@ -79,7 +51,7 @@ def step_copies(
     rho_v0_offset)``; ``task = (rho_p_inf, rho_q_inf, ptr, edg, weights, team_reward,
     term_on)``; ``obs_args = (n_slots, observe_position)``. Outputs: obs and term_obs
     (B, N, size), rewards/costs (B, N), terms (B, 6, N), flags (B, M, 3), reason (B,)
-    codes of ``REASONS``, truncated/done (B,), u_out (B, N, 6) [N, N m], saturated (B, N),
+    codes of ``task.REASON_CODES``, truncated/done (B,), u_out (B, N, 6) [N, N m], saturated (B, N),
     e_p (B, M), e_q (B, M, 3), margins (B, M), failed (B,) (no new formation found).
     """
     x, par, sigma, gust, _init, rho_v0, stats, min_mp, min_mq, min_mv, min_d2, max_d2 = sim[:12]
@@ -157,7 +129,7 @@ def step_copies(
             rewards[b, i] = r
         for k in range(m):
             margins[b, k] = min(min_mp[b, k], min_mq[b, k])
-        code = _end_reason(diverged, flags[b], singular, term_on)
+        code = end_reason(diverged, flags[b], singular, term_on)
         reason[b] = code
         truncated[b] = code == 0 and periods[b] >= max_cycles
         done[b] = code > 0 or truncated[b]

@@ -210,14 +210,6 @@ def gather_neighbours(x, i, ptr, nbr, edg, sgn, e_q, rel_p, eq_seen) -> int:
 
 
 @njit(cache=True)
-def team_errors_batch(x, edges, edge_f, e_p, e_q):
-    """:func:`team_errors` for B copies: x (B, N, NX) -> e_p (B, M), e_q (B, M, 3)."""
-    euler = np.empty((x.shape[1], 3))
-    for b in range(x.shape[0]):
-        team_errors(x[b], edges, edge_f, euler, e_p[b], e_q[b])
-
-
-@njit(cache=True)
 def team_desired_velocity(
     x: np.ndarray,
     t: float,
