@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit
 
 from .closed_loop import STAT_T_COLL, STAT_T_CONN, STAT_T_VIOL, max_degree
-from .controllers.ppc import team_desired_velocity
+from .controllers.ppc import rho_v0_agent, team_desired_velocity
 from .sampling import reset_copy
 
 __all__ = ["reset_spec", "start_copy", "start_copies"]
@@ -64,9 +64,7 @@ def start_copy(b, st, spec, graph, state, rho_v0_gain, rho_v0_offset, scratch, v
     edges, edge_f, ptr, nbr, edg, sgn = graph
     team_desired_velocity(x[b], 0.0, edges, edge_f, ptr, nbr, edg, sgn, scratch, vdes, counters)
     for i in range(x.shape[1]):
-        for c in range(6):
-            v = x[b, i, 7 + c] if c < 3 else x[b, i, 10 + c - 3]
-            rho_v0[b, i, c] = rho_v0_gain * abs(v - vdes[i, c]) + rho_v0_offset
+        rho_v0_agent(x[b, i, 7:13], vdes[i], rho_v0_gain, rho_v0_offset, rho_v0[b, i])
     stats[b, :] = 0.0
     stats[b, STAT_T_VIOL] = np.inf
     stats[b, STAT_T_COLL] = np.inf

@@ -24,7 +24,7 @@ import numpy as np
 from numba import njit
 
 from .controllers.gradient import gradient_agent_law, pack_gains
-from .controllers.ppc import ppc_desired_velocity, ppc_velocity_law
+from .controllers.ppc import ppc_desired_velocity, ppc_velocity_law, rho_v0_agent
 from .envelopes import rho_exp
 from .observation import SLOT_SIZE
 
@@ -91,8 +91,7 @@ def ppc_actions_from_obs(
             v[c] = o[c]
         t = o[15]
         if t == 0.0 or rho_v0[r, 0] != rho_v0[r, 0]:
-            for c in range(6):
-                rho_v0[r, c] = gain * abs(v[c] - vdes[c]) + offset
+            rho_v0_agent(v, vdes, gain, offset, rho_v0[r])
         for c in range(6):
             rho_v[c] = rho_exp(t, rho_v0[r, c], agent_f[a, 2 + c], agent_f[a, 1])
         ppc_velocity_law(v, vdes, rho_v, agent_f[a, 0], u)

@@ -49,6 +49,7 @@ __all__ = [
     "saturate",
     "make_scratch",
     "rho_v0_rule",
+    "rho_v0_agent",
 ]
 
 # edge parameter columns
@@ -324,7 +325,20 @@ def ppc_team(
         counters[2] += ppc_velocity_law(v, vdes[i], rho_v, agent_f[i, 0], u[i])
 
 
+@njit(cache=True)
+def rho_v0_agent(v: np.ndarray, vdes: np.ndarray, gain: float, offset: float,
+                 out: np.ndarray) -> None:  # fmt: skip
+    """The paper's ``rho_v(0) = gain |v(0) - v_des(0)| + offset`` (Sec. 5), component-wise,
+    for one agent: v, vdes, out (6,)."""
+    for c in range(6):
+        out[c] = gain * abs(v[c] - vdes[c]) + offset
+
+
+@njit(cache=True)
 def rho_v0_rule(x0: np.ndarray, vdes0: np.ndarray, gain: float, offset: float) -> np.ndarray:
-    """``rho_v(0) = gain |v(0) - v_des(0)| + offset`` component-wise (paper Sec. 5), (N, 6)."""
-    v = np.concatenate([x0[..., 7:10], x0[..., 10:13]], axis=-1)
-    return gain * np.abs(v - vdes0) + offset
+    """:func:`rho_v0_agent` for every agent of B copies: x0 (B, N, NX), vdes0 (B, N, 6)."""
+    out = np.empty(vdes0.shape)
+    for b in range(x0.shape[0]):
+        for i in range(x0.shape[1]):
+            rho_v0_agent(x0[b, i, 7:13], vdes0[b, i], gain, offset, out[b, i])
+    return out
