@@ -95,10 +95,16 @@ def _control_counted(
     counters[:] = 0.0
     _control(ctrl, xb, t, edges, edge_f, ptr, nbr, edg, sgn, agent_f, rho_v0b, gains, scratch,
              vdes, u, counters)  # fmt: skip
-    nsat = saturate(u, u_max)
     sb[STAT_HELD_P] += counters[0]
     sb[STAT_HELD_Q] += counters[1]
     sb[STAT_HELD_V] += counters[2]
+    _saturate_counted(u, u_max, sb)
+
+
+@njit(cache=True)
+def _saturate_counted(u, u_max, sb) -> None:
+    """Saturate one evaluation's ``u`` and count it (and its clipped components) in ``sb``."""
+    nsat = saturate(u, u_max)
     sb[STAT_SAT] += nsat
     sb[STAT_EVALS] += 1
     if nsat > 0:
@@ -271,11 +277,7 @@ def advance_copy(
         if alive:
             if ctrl == 3:
                 u[:, :] = u_ext_b[p]
-                nsat = saturate(u, u_max)
-                sb[STAT_SAT] += nsat
-                sb[STAT_EVALS] += 1
-                if nsat > 0:
-                    sb[STAT_SAT_EVALS] += 1
+                _saturate_counted(u, u_max, sb)
             else:
                 _control_counted(ctrl, xb, tp, edges, edge_f, ptr, nbr, edg, sgn, agent_f,
                                  rho_v0b, gains, scratch, vdes, u, counters, u_max,
@@ -310,24 +312,15 @@ def advance_copy(
             sinusoid_amplitudes(parb, t_mid, amp_mid)
             sinusoid_amplitudes(parb, t_end, amp1)
             rhs_team_at(xb, u, amp0, euler, have_euler, parb, gustb, gravity, k1)
-            _stage(xs, xb, 0.5 * dt, k1)
-            if cont:
-                _control(ctrl, xs, t_mid, edges, edge_f, ptr, nbr, edg, sgn, agent_f, rho_v0b,
-                         gains, scratch, vdes, u, counters)  # fmt: skip
-                saturate(u, u_max)
-            rhs_team_at(xs, u, amp_mid, euler, False, parb, gustb, gravity, k2)
-            _stage(xs, xb, 0.5 * dt, k2)
-            if cont:
-                _control(ctrl, xs, t_mid, edges, edge_f, ptr, nbr, edg, sgn, agent_f, rho_v0b,
-                         gains, scratch, vdes, u, counters)  # fmt: skip
-                saturate(u, u_max)
-            rhs_team_at(xs, u, amp_mid, euler, False, parb, gustb, gravity, k3)
-            _stage(xs, xb, dt, k3)
-            if cont:
-                _control(ctrl, xs, t_end, edges, edge_f, ptr, nbr, edg, sgn, agent_f, rho_v0b,
-                         gains, scratch, vdes, u, counters)  # fmt: skip
-                saturate(u, u_max)
-            rhs_team_at(xs, u, amp1, euler, False, parb, gustb, gravity, k4)
+            for h, t_st, amp, kin, kout in ((0.5, t_mid, amp_mid, k1, k2),
+                                            (0.5, t_mid, amp_mid, k2, k3),
+                                            (1.0, t_end, amp1, k3, k4)):  # fmt: skip
+                _stage(xs, xb, h * dt, kin)
+                if cont:
+                    _control(ctrl, xs, t_st, edges, edge_f, ptr, nbr, edg, sgn, agent_f,
+                             rho_v0b, gains, scratch, vdes, u, counters)  # fmt: skip
+                    saturate(u, u_max)
+                rhs_team_at(xs, u, amp, euler, False, parb, gustb, gravity, kout)
             for i in range(n):
                 for c in range(NX):
                     xb[i, c] += dt / 6.0 * (k1[i, c] + 2.0 * k2[i, c] + 2.0 * k3[i, c] + k4[i, c])
