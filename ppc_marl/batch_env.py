@@ -36,11 +36,12 @@ from __future__ import annotations
 import numpy as np
 
 from .env import FormationParallelEnv
+from .observation import build_observations
 from .rng import seeded_states
 from .scenario import Scenario
 from .simulator import TeamSimulator
 from .task import REASON_CODES
-from .vec_kernel import observe_all, vec_step
+from .vec_kernel import vec_step
 
 __all__ = ["FormationBatchEnv"]
 
@@ -138,8 +139,7 @@ class FormationBatchEnv:
     def _observe(self) -> np.ndarray:
         s = self.sim
         obs = np.empty((self.n_copies, self.n_agents, self.layout.size), self._obs_dtype)
-        observe_all(s.reset_state, s.graph_arrays, self.scenario.substeps, self.scenario.dt,
-                    self._obs_args, obs, self.last_e_p, self.last_e_q)  # fmt: skip
+        build_observations(s.x, s.t, *s.graph_arrays, *self._obs_args, obs)
         return obs.reshape(self.num_envs, -1)
 
     def step(self, actions):

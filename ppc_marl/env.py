@@ -18,7 +18,7 @@ from .actions import action_box, clip_and_scale
 from .closed_loop import STAT_DIVERGED, STAT_SING_STEPS
 from .controllers.ppc import team_errors
 from .dynamics import unpack_state
-from .observation import ObservationLayout, build_observations
+from .observation import ObservationLayout, observe_copy, observe_team
 from .scenario import SECTIONS, InitialState, Scenario, load_scenario
 from .simulator import TeamSimulator
 from .task import FormationTask
@@ -172,6 +172,7 @@ class FormationParallelEnv(ParallelEnv):
         self._scratch_euler = np.zeros((scn.n_agents, 3))
         self._e_p = np.zeros(scn.n_edges)
         self._e_q = np.zeros((scn.n_edges, 3))
+        self._rho = np.zeros((scn.n_edges, 2))
         self._rng = np.random.default_rng()
         self._renderer = None
         self._last_margins = np.ones(scn.n_edges)
@@ -260,11 +261,17 @@ class FormationParallelEnv(ParallelEnv):
         self.scenario.check_initial_state(state)
         return state
 
-    def _observe(self) -> dict:
+    def _observe(self, errors_ready: bool = False) -> dict:
+        """Observations at the current state; ``errors_ready``: ``self._e_p``, ``_e_q`` and
+        ``_scratch_euler`` already hold this state's edge errors (a step computed them)."""
         sim = self.sim
-        build_observations(sim.x, sim.t, sim.edges, sim.edge_f, sim.ptr, sim.nbr, sim.edg,
-                           sim.sgn, self.layout.n_slots, self.layout.observe_position,
-                           self._obs)  # fmt: skip
+        args = (sim.x[0], float(sim.t[0]), sim.edge_f, sim.ptr, sim.nbr, sim.edg, sim.sgn,
+                self.layout.n_slots, self.layout.observe_position, self._scratch_euler,
+                self._e_p, self._e_q, self._rho, self._obs[0])  # fmt: skip
+        if errors_ready:
+            observe_team(*args)
+        else:
+            observe_copy(args[0], args[1], sim.edges, *args[2:])
         obs = self._obs[0].astype(self.obs_dtype)
         self._obs_arr = obs
         return {a: obs[self._index[a]] for a in self.agents}
@@ -332,7 +339,7 @@ class FormationParallelEnv(ParallelEnv):
             obs_arr = self._obs[0].astype(self.obs_dtype)
             obs = {a: obs_arr[self._index[a]] for a in live}
         else:
-            obs = self._observe()
+            obs = self._observe(errors_ready=True)
             obs_arr = self._obs_arr
         truncated = self.cycles >= self.max_cycles and not out.terminated
         terms = out.terms.T.tolist()

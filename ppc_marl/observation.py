@@ -46,7 +46,14 @@ from numba import njit
 from .controllers.ppc import team_errors
 from .envelopes import rho_exp, rho_p_normalized
 
-__all__ = ["ObservationLayout", "OWN_FIELDS", "SLOT_FIELDS", "build_observations"]
+__all__ = [
+    "ObservationLayout",
+    "OWN_FIELDS",
+    "SLOT_FIELDS",
+    "build_observations",
+    "observe_copy",
+    "observe_team",
+]
 
 OWN_FIELDS = (("v", 3), ("omega", 3), ("euler", 3), ("rot6", 6), ("time", 1))
 POSITION_FIELD = ("position", 3)
@@ -163,9 +170,18 @@ def build_observations(
     e_q = np.empty((m, 3))
     rho = np.empty((m, 2))
     for b in range(x.shape[0]):
-        team_errors(x[b], edges, edge_f, euler, e_p, e_q)
-        observe_team(x[b], t[b], edge_f, ptr, nbr, edg, sgn, n_slots, observe_position, euler,
-                     e_p, e_q, rho, out[b])  # fmt: skip
+        observe_copy(x[b], t[b], edges, edge_f, ptr, nbr, edg, sgn, n_slots, observe_position,
+                     euler, e_p, e_q, rho, out[b])  # fmt: skip
+
+
+@njit(cache=True)
+def observe_copy(xb, tb, edges, edge_f, ptr, nbr, edg, sgn, n_slots, observe_position, euler,
+                 e_p, e_q, rho, out_b) -> None:  # fmt: skip
+    """:func:`observe_team` of one team from its state alone: its edge errors ``e_p``,
+    ``e_q`` and Euler angles ``euler`` are computed (``team_errors``) and kept."""
+    team_errors(xb, edges, edge_f, euler, e_p, e_q)
+    observe_team(xb, tb, edge_f, ptr, nbr, edg, sgn, n_slots, observe_position, euler, e_p, e_q,
+                 rho, out_b)  # fmt: skip
 
 
 @njit(cache=True)

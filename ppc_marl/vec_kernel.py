@@ -25,11 +25,11 @@ from .closed_loop import (
 )
 from .controllers.ppc import team_errors
 from .copy_reset import start_copy
-from .observation import observe_team
+from .observation import observe_copy, observe_team
 from .rng import standard_normal
 from .task import _score, end_reason
 
-__all__ = ["vec_step", "step_copies", "observe_all"]
+__all__ = ["vec_step", "step_copies"]
 
 #: Chunks of copies handed to the threads.
 CHUNKS = 64
@@ -87,10 +87,8 @@ def step_copies(
             u_out[b] = 0.0
             saturated[b] = False
             margins[b] = np.inf
-            team_errors(x[b], edges, edge_f, euler, e_p[b], e_q[b])
-            observe_team(x[b], periods[b] * period, edge_f, ptr, nbr, edg, sgn,
-                         n_slots, observe_position, euler, e_p[b], e_q[b], rho,
-                         obs[b])  # fmt: skip
+            observe_copy(x[b], periods[b] * period, edges, edge_f, ptr, nbr, edg, sgn, n_slots,
+                         observe_position, euler, e_p[b], e_q[b], rho, obs[b])  # fmt: skip
             continue
         clip_and_scale(actions[b], low, high, scale, limit, clipped, u_ext[0], saturated[b])
         u_out[b] = u_ext[0]
@@ -146,8 +144,7 @@ def step_copies(
                               scratch, vdes, counters):  # fmt: skip
                 failed[b] = True
                 continue
-            team_errors(x[b], edges, edge_f, euler, work[3], work[4])
-            observe_team(x[b], 0.0, edge_f, ptr, nbr, edg, sgn, n_slots, observe_position,
+            observe_copy(x[b], 0.0, edges, edge_f, ptr, nbr, edg, sgn, n_slots, observe_position,
                          euler, work[3], work[4], rho, obs[b])  # fmt: skip
 
 
@@ -167,19 +164,3 @@ def vec_step(
                     scale, limit, sim, spec, graph, streams, dyn, task, obs_args, max_cycles,
                     autoreset, obs, term_obs, rewards, terms, costs, flags, reason, truncated,
                     done, u_out, saturated, e_p, e_q, margins, failed)  # fmt: skip
-
-
-@njit(cache=True)
-def observe_all(sim, graph, substeps, dt, obs_args, obs, e_p, e_q) -> None:
-    """Every copy's observations (B, N, size) and edge errors at its current state
-    (after a ``reset()``; serial, as it is rare)."""
-    x, periods = sim[0], sim[12]
-    edges, edge_f, ptr, nbr, edg, sgn = graph
-    n_slots, observe_position = obs_args
-    euler = np.zeros((x.shape[1], 3))
-    rho = np.zeros((edges.shape[0], 2))
-    period = substeps * dt
-    for b in range(x.shape[0]):
-        team_errors(x[b], edges, edge_f, euler, e_p[b], e_q[b])
-        observe_team(x[b], periods[b] * period, edge_f, ptr, nbr, edg, sgn, n_slots,
-                     observe_position, euler, e_p[b], e_q[b], rho, obs[b])  # fmt: skip

@@ -69,13 +69,13 @@ def _leak(env, obs, what: slice):
 
 
 class LeaksNonNeighbourVelocity(FormationParallelEnv):
-    def _observe(self):
-        return _leak(self, super()._observe(), slice(7, 10))
+    def _observe(self, **kwargs):
+        return _leak(self, super()._observe(**kwargs), slice(7, 10))
 
 
 class LeaksNonNeighbourPosition(FormationParallelEnv):
-    def _observe(self):
-        return _leak(self, super()._observe(), slice(0, 3))
+    def _observe(self, **kwargs):
+        return _leak(self, super()._observe(**kwargs), slice(0, 3))
 
 
 class IgnoresTheSeed(FormationParallelEnv):
@@ -86,16 +86,16 @@ class IgnoresTheSeed(FormationParallelEnv):
 
 
 class NaNLater(FormationParallelEnv):
-    def _observe(self):
-        obs = super()._observe()
+    def _observe(self, **kwargs):
+        obs = super()._observe(**kwargs)
         if self.cycles >= 150:  # past PettingZoo's short API tests
             obs = {a: np.full_like(o, np.nan) for a, o in obs.items()}
         return obs
 
 
 class InfEarly(FormationParallelEnv):
-    def _observe(self):
-        obs = super()._observe()
+    def _observe(self, **kwargs):
+        obs = super()._observe(**kwargs)
         if self.cycles >= 2:  # inf is inside Box(-inf, inf): only the finite check sees it
             obs = {a: np.where(np.arange(o.size) == 0, np.inf, o).astype(o.dtype)
                    for a, o in obs.items()}  # fmt: skip
@@ -103,8 +103,8 @@ class InfEarly(FormationParallelEnv):
 
 
 class NaNEarly(FormationParallelEnv):
-    def _observe(self):
-        obs = super()._observe()
+    def _observe(self, **kwargs):
+        obs = super()._observe(**kwargs)
         if self.cycles >= 2:
             obs = {a: np.full_like(o, np.nan) for a, o in obs.items()}
         return obs
