@@ -83,47 +83,46 @@ def plot_distances(roll):
     return fig
 
 
-def plot_velocity_errors(roll):
-    """Fig. 5: ``e^v_i,m(t)`` within ``+-rho^v_i,m`` (linear [m/s] left, angular [rad/s] right)."""
-    n = roll.scenario.n_agents
-    fig, axes = plt.subplots(n, 2, figsize=(9, 1.8 * n + 0.6), sharex=True, squeeze=False)
-    for i in range(n):
-        for side, comps in ((0, range(3)), (1, range(3, 6))):
-            a = axes[i, side]
-            for c in comps:
-                line = a.plot(roll.t, roll.e_v[:, i, c], lw=1.2, label=_COMP_V[c])[0]
-                a.plot(roll.t, roll.rho_v[:, i, c], "--", lw=0.8, color=line.get_color())
-                a.plot(roll.t, -roll.rho_v[:, i, c], "--", lw=0.8, color=line.get_color())
+def _agent_rows(n: int):
+    """A figure with one row per agent, linear components left and angular right."""
+    return plt.subplots(n, 2, figsize=(9, 1.8 * n + 0.6), sharex=True, squeeze=False)
+
+
+def _finish_agent_rows(fig, axes, title: str):
+    for i, row in enumerate(axes):
+        for a in row:
             a.set_title(f"agent_{i}", fontsize=9, loc="left")
             a.grid(alpha=0.3)
             if i == 0:
                 a.legend(fontsize=7, ncol=3, loc="upper right")
     axes[-1, 0].set_xlabel("t [s]")
     axes[-1, 1].set_xlabel("t [s]")
-    fig.suptitle(r"Velocity errors within $\pm\rho^v$ (dashed)")
+    fig.suptitle(title)
     fig.tight_layout()
     return fig
+
+
+def plot_velocity_errors(roll):
+    """Fig. 5: ``e^v_i,m(t)`` within ``+-rho^v_i,m`` (linear [m/s] left, angular [rad/s] right)."""
+    fig, axes = _agent_rows(roll.scenario.n_agents)
+    for i, row in enumerate(axes):
+        for side, a in enumerate(row):
+            for c in range(3 * side, 3 * side + 3):
+                line = a.plot(roll.t, roll.e_v[:, i, c], lw=1.2, label=_COMP_V[c])[0]
+                a.plot(roll.t, roll.rho_v[:, i, c], "--", lw=0.8, color=line.get_color())
+                a.plot(roll.t, -roll.rho_v[:, i, c], "--", lw=0.8, color=line.get_color())
+    return _finish_agent_rows(fig, axes, r"Velocity errors within $\pm\rho^v$ (dashed)")
 
 
 def plot_inputs(roll):
     """Fig. 6: control inputs ``u_i(t)``: forces [N] left, torques [N m] right."""
-    n = roll.scenario.n_agents
-    fig, axes = plt.subplots(n, 2, figsize=(9, 1.8 * n + 0.6), sharex=True, squeeze=False)
+    fig, axes = _agent_rows(roll.scenario.n_agents)
     names = ("$f_x$", "$f_y$", "$f_z$", r"$\tau_x$", r"$\tau_y$", r"$\tau_z$")
-    for i in range(n):
-        for side in (0, 1):
-            a = axes[i, side]
+    for i, row in enumerate(axes):
+        for side, a in enumerate(row):
             for c in range(3 * side, 3 * side + 3):
                 a.plot(roll.t, roll.u[:, i, c], lw=1.1, label=names[c])
-            a.set_title(f"agent_{i}", fontsize=9, loc="left")
-            a.grid(alpha=0.3)
-            if i == 0:
-                a.legend(fontsize=7, ncol=3, loc="upper right")
-    axes[-1, 0].set_xlabel("t [s]")
-    axes[-1, 1].set_xlabel("t [s]")
-    fig.suptitle("Control inputs")
-    fig.tight_layout()
-    return fig
+    return _finish_agent_rows(fig, axes, "Control inputs")
 
 
 def paper_figures(roll, out_dir) -> list[Path]:

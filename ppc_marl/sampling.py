@@ -140,18 +140,13 @@ def sample_team(st, par, sig, mass, inertia, amp, freq, a1, a2, bias, sigma):
     a1, a2, bias magnitudes (B, N, 6), bias signs, sigma.
     """
     nb, n = par.shape[0], par.shape[1]
-    for col, rng_ in ((0, mass), (-1, inertia), (4, amp), (5, freq), (6, a1), (7, a2)):
+    # (first column, width, range) of each field, drawn whole field after field
+    for col, width, rng_ in ((0, 1, mass), (1, 3, inertia), (4, 1, amp), (5, 1, freq),
+                             (6, 1, a1), (7, 1, a2), (8, 6, bias)):  # fmt: skip
         for b in range(nb):
             for i in range(n):
-                if col < 0:
-                    for c in range(3):
-                        par[b, i, 1 + c] = uniform(st, rng_[0], rng_[1])
-                else:
-                    par[b, i, col] = uniform(st, rng_[0], rng_[1])
-    for b in range(nb):
-        for i in range(n):
-            for c in range(6):
-                par[b, i, 8 + c] = uniform(st, bias[0], bias[1])
+                for c in range(width):
+                    par[b, i, col + c] = uniform(st, rng_[0], rng_[1])
     for b in range(nb):
         for i in range(n):
             for c in range(6):
