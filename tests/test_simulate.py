@@ -187,3 +187,26 @@ def test_cli_render_writes_an_animated_gif(tmp_path):
     # the reset frame, then one every 10 steps
     assert im.n_frames == 3
     assert im.size == (480, 480)
+
+
+def test_paper_figures_draw_every_agent_and_write_pngs(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from ppc_marl.plotting import paper_figures, plot_inputs, plot_velocity_errors
+
+    roll = ppc_marl.simulate("paper_n4", duration=0.05)
+    made = paper_figures(roll, tmp_path)
+    assert [p.name for p in made] == [f"fig{k}_{s}.png" for k, s in (
+        (2, "distance_errors"), (3, "orientation_errors"), (4, "distances"),
+        (5, "velocity_errors"), (6, "inputs"))]  # fmt: skip
+    for p in made:
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    n = roll.scenario.n_agents
+    for fn, per_axis in ((plot_velocity_errors, 9), (plot_inputs, 3)):  # lines per panel
+        fig = fn(roll)
+        axes = fig.axes
+        assert len(axes) == 2 * n
+        assert [a.get_title(loc="left") for a in axes[::2]] == [f"agent_{i}" for i in range(n)]
+        assert all(len(a.get_lines()) == per_axis for a in axes)
+        matplotlib.pyplot.close(fig)
