@@ -1,49 +1,66 @@
 """ppc_marl: formation control of disturbed 6-DOF rigid bodies, with the decentralized
 prescribed performance controller (PPC) of Nikou, Verginis & Dimarogonas (2017) as the
-reference analytic policy."""
+reference analytic policy.
+
+Layers (each imports only those above it): ``core`` (compiled math and records),
+``scenario``, ``sim`` (the compiled closed loop), ``task``, ``controllers``,
+``environments``, ``policies``, ``rollout``, then ``evaluation``, ``rl`` (stable-baselines3
+and torch, imported on use), ``viz`` and the tools (``checker``, ``cli``, ``bench``).
+"""
 
 import gymnasium as _gymnasium
 
-from .batch_env import FormationBatchEnv
-from .checker import check_env
-from .env import FormationJointEnv, FormationParallelEnv, env, parallel_env, raw_env
-from .graph import Graph
-from .observation import ObservationLayout
-from .policies import GradientPolicy, PPCPolicy, RandomPolicy, ZeroPolicy
-from .scenario import InitialState, Scenario, load_scenario, random_tree_scenario, scenario_names
-from .simulate import Rollout, simulate
+from .checker import check_env, check_scenario
+from .controllers import CONTROLLERS
+from .environments.batch import FormationBatchEnv
+from .environments.joint import FormationJointEnv
+from .environments.parallel import FormationParallelEnv, env, parallel_env, raw_env
+from .policies import ControllerPolicy, GradientPolicy, PPCPolicy, RandomPolicy, ZeroPolicy
+from .rollout.simulate import Rollout, simulate
+from .scenario import (
+    Graph,
+    InitialState,
+    Scenario,
+    load_scenario,
+    random_tree_scenario,
+    scenario_names,
+)
+from .task.observation import ObservationLayout
 
 if "ppc_marl/Formation-v0" not in _gymnasium.registry:
     # max_episode_steps is the default scenario's duration / control period (500);
     # pass max_episode_steps=... to gymnasium.make for scenarios of another length
     _gymnasium.register(
         id="ppc_marl/Formation-v0",
-        entry_point="ppc_marl.env:FormationJointEnv",
+        entry_point="ppc_marl.environments.joint:FormationJointEnv",
         max_episode_steps=500,
     )
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = [
+    "CONTROLLERS",
+    "ControllerPolicy",
     "FormationBatchEnv",
     "FormationJointEnv",
-    "SharedPolicyVecEnv",
     "FormationParallelEnv",
     "GradientPolicy",
+    "Graph",
+    "InitialState",
     "ObservationLayout",
     "PPCPolicy",
     "RandomPolicy",
-    "ZeroPolicy",
-    "check_env",
-    "env",
-    "parallel_env",
-    "raw_env",
-    "Graph",
-    "InitialState",
     "Rollout",
     "Scenario",
+    "SharedPolicyVecEnv",
+    "ZeroPolicy",
+    "check_env",
+    "check_scenario",
+    "env",
     "load_scenario",
+    "parallel_env",
     "random_tree_scenario",
+    "raw_env",
     "scenario_names",
     "simulate",
 ]
@@ -52,7 +69,7 @@ __all__ = [
 def __getattr__(name: str):
     # SharedPolicyVecEnv needs stable-baselines3 (the "rl" extra): imported on first use
     if name == "SharedPolicyVecEnv":
-        from .vec_env import SharedPolicyVecEnv
+        from .rl.vec_env import SharedPolicyVecEnv
 
         return SharedPolicyVecEnv
     raise AttributeError(f"module 'ppc_marl' has no attribute {name!r}")

@@ -68,14 +68,19 @@ def _compile_times() -> dict:
                 f"{call}; print(time.perf_counter()-t)"
             )
             for label in ("cold_cache_s", "warm_cache_s"):
-                res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
-                                     text=True, check=True)  # fmt: skip
+                res = subprocess.run(
+                    [sys.executable, "-c", code],
+                    env=env,
+                    capture_output=True,
+                    text=True,
+                    check=True,
+                )
                 out[f"{what}_{label}"] = float(res.stdout.strip().splitlines()[-1])
     return out
 
 
 def _env_steps_per_s(seconds: float) -> float:
-    from .env import parallel_env
+    from .environments.parallel import parallel_env
     from .policies import PPCPolicy
 
     env = parallel_env("default")
@@ -93,11 +98,14 @@ def _env_steps_per_s(seconds: float) -> float:
 
 
 def _mpe2_steps_per_s(seconds: float) -> float | None:
-    try:
-        from mpe2 import simple_spread_v3
+    try:  # MPE2 ships simple_spread_v3 or, since 0.0.2 / 1.x, simple_spread_v4
+        from mpe2 import simple_spread_v4 as simple_spread
     except ImportError:
-        return None
-    env = simple_spread_v3.parallel_env(N=3)
+        try:
+            from mpe2 import simple_spread_v3 as simple_spread
+        except ImportError:
+            return None
+    env = simple_spread.parallel_env(N=3)
     env.reset(seed=0)
     spaces = {a: env.action_space(a) for a in env.possible_agents}
     n, t0 = 0, time.perf_counter()
@@ -111,7 +119,7 @@ def _mpe2_steps_per_s(seconds: float) -> float | None:
 
 def _vec_agent_steps_per_s(copies: int, seconds: float, policy: str, **env_kwargs) -> float:
     from .policies import PPCPolicy
-    from .vec_env import SharedPolicyVecEnv
+    from .rl.vec_env import SharedPolicyVecEnv
 
     venv = SharedPolicyVecEnv("default", n_copies=copies, seed=0, **env_kwargs)
     obs = venv.reset()
@@ -139,8 +147,9 @@ def _vmas_agent_steps_per_s(copies: int, seconds: float) -> float | None:
     except ImportError:
         return None
     torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
-    env = vmas.make_env("navigation", num_envs=copies, device="cpu", n_agents=4, seed=0,
-                        continuous_actions=True)  # fmt: skip
+    env = vmas.make_env(
+        "navigation", num_envs=copies, device="cpu", n_agents=4, seed=0, continuous_actions=True
+    )
     env.reset()
     gen = torch.Generator().manual_seed(0)
 
@@ -170,29 +179,38 @@ def _rss_mb(code: str) -> float:
     prog = (
         "import numpy as np\n" + code + "\nhwm = [l for l in open('/proc/self/status') "
         "if l.startswith('VmHWM')][0]\nprint(int(hwm.split()[1]) / 1024)"
-    )  # fmt: skip
+    )
     res = subprocess.run([sys.executable, "-c", prog], capture_output=True, text=True, check=True)
     return float(res.stdout.strip().splitlines()[-1])
 
 
 def run_bench(out: str | Path | None = "results/bench.json", quick: bool = False) -> dict:
     """Run the benchmarks, print a table and write JSON to ``out`` (None: don't write)."""
-    from . import random_tree_scenario, simulate
-    from .scenario import load_scenario
-    from .simulator import TeamSimulator
+    from .rollout.simulate import simulate
+    from .rollout.simulator import TeamSimulator
+    from .scenario import load_scenario, random_tree_scenario
 
     repeat = 1 if quick else 3
     rows: list[tuple[str, float, str]] = []
-    res: dict = {"command": "ppc-marl bench" + (" --quick" if quick else ""),
-                 "machine": _machine()}  # fmt: skip
+    res: dict = {"command": "ppc-marl bench" + (" --quick" if quick else ""), "machine": _machine()}
 
     comp = _compile_times()
     res["compile"] = comp
     for what, label in (("simulate", "simulate()"), ("vec_env", "SharedPolicyVecEnv")):
-        rows.append((f"first use of {label}, empty numba cache (import + compile + tiny run)",
-                     comp[f"{what}_cold_cache_s"], "s"))  # fmt: skip
-        rows.append((f"first use of {label}, warm numba cache (new process)",
-                     comp[f"{what}_warm_cache_s"], "s"))  # fmt: skip
+        rows.append(
+            (
+                f"first use of {label}, empty numba cache (import + compile + tiny run)",
+                comp[f"{what}_cold_cache_s"],
+                "s",
+            )
+        )
+        rows.append(
+            (
+                f"first use of {label}, warm numba cache (new process)",
+                comp[f"{what}_warm_cache_s"],
+                "s",
+            )
+        )
 
     simulate("paper_n4", duration=0.01)  # warm-up in this process
     t_paper = _best(lambda: simulate("paper_n4", duration=10.0, method="continuous"), repeat)
@@ -204,15 +222,19 @@ def run_bench(out: str | Path | None = "results/bench.json", quick: bool = False
 
     def batched():
         sim = TeamSimulator(scn, batch)
-        rng = np.random.default_rng(0)
-        sim.reset(rng)
-        sim.advance(scn.n_steps, sim.draw_noise(rng, scn.n_steps), "ppc", "zoh")
+        sim.reset(range(batch))
+        sim.advance(scn.n_steps, "ppc", "zoh")
 
     t_b = _best(batched, repeat)
     agent_steps = batch * scn.n_steps * scn.n_agents
     res["default_ppc_zoh_batched"] = {"copies": batch, "agent_steps_per_s": agent_steps / t_b}
-    rows.append((f"default, PPC zoh, {batch} copies x {scn.n_steps} steps: agent-steps/s",
-                 agent_steps / t_b, "1/s"))  # fmt: skip
+    rows.append(
+        (
+            f"default, PPC zoh, {batch} copies x {scn.n_steps} steps: agent-steps/s",
+            agent_steps / t_b,
+            "1/s",
+        )
+    )
 
     per_agent = {}
     for n, periods in ((10, 2000), (1000, 100)):
@@ -220,9 +242,8 @@ def run_bench(out: str | Path | None = "results/bench.json", quick: bool = False
 
         def run(tree=tree, periods=periods):
             sim = TeamSimulator(tree, 1)  # one team, serial kernel
-            rng = np.random.default_rng(0)
-            sim.reset(rng)
-            sim.advance(periods, sim.draw_noise(rng, periods), "ppc", "zoh")
+            sim.reset([0])
+            sim.advance(periods, "ppc", "zoh")
 
         per_agent[n] = _best(run, repeat) / (periods * n)
         rows.append((f"random tree N={n}: time per agent-step (PPC zoh)", per_agent[n] * 1e6, "us"))
@@ -250,30 +271,45 @@ def run_bench(out: str | Path | None = "results/bench.json", quick: bool = False
         vec_rand = max(vec_rand, _vec_agent_steps_per_s(copies, secs, "random"))
         vmas_sps = max(vmas_sps, _in_subprocess("_vmas_agent_steps_per_s", copies, secs) or 0.0)
         # VMAS's loop never resets; the same here: no early termination, no resets
-        vec_noterm = max(vec_noterm, _vec_agent_steps_per_s(copies, secs, "random",
-                                                            terminate_on=()))  # fmt: skip
+        vec_noterm = max(
+            vec_noterm, _vec_agent_steps_per_s(copies, secs, "random", terminate_on=())
+        )
     vmas_sps = vmas_sps or None
     vec_ppc = max(_vec_agent_steps_per_s(copies, secs, "ppc") for _ in range(rounds))
-    res["vec_agent_steps_per_s"] = {"copies": copies, "random": vec_rand, "ppc": vec_ppc,
-                                    "random_no_termination": vec_noterm,
-                                    "vmas_navigation_4_agents": vmas_sps}  # fmt: skip
+    res["vec_agent_steps_per_s"] = {
+        "copies": copies,
+        "random": vec_rand,
+        "ppc": vec_ppc,
+        "random_no_termination": vec_noterm,
+        "vmas_navigation_4_agents": vmas_sps,
+    }
     res["peer_rounds"] = rounds
-    rows.append((f"SharedPolicyVecEnv {copies} x 4, random actions: agent-steps/s", vec_rand,
-                 "1/s"))  # fmt: skip
+    rows.append(
+        (f"SharedPolicyVecEnv {copies} x 4, random actions: agent-steps/s", vec_rand, "1/s")
+    )
     rows.append((f"SharedPolicyVecEnv {copies} x 4, PPC actions: agent-steps/s", vec_ppc, "1/s"))
-    rows.append((f"SharedPolicyVecEnv {copies} x 4, random, no termination: agent-steps/s",
-                 vec_noterm, "1/s"))  # fmt: skip
+    rows.append(
+        (
+            f"SharedPolicyVecEnv {copies} x 4, random, no termination: agent-steps/s",
+            vec_noterm,
+            "1/s",
+        )
+    )
     if vmas_sps:
-        rows.append((f"VMAS navigation 4 agents, {copies} envs, CPU: agent-steps/s", vmas_sps,
-                     "1/s"))  # fmt: skip
+        rows.append(
+            (f"VMAS navigation 4 agents, {copies} envs, CPU: agent-steps/s", vmas_sps, "1/s")
+        )
         rows.append(("ratio ppc_marl (random) / VMAS", vec_rand / vmas_sps, "x"))
-        rows.append(("ratio ppc_marl (random, no termination) / VMAS", vec_noterm / vmas_sps,
-                     "x"))  # fmt: skip
+        rows.append(("ratio ppc_marl (random, no termination) / VMAS", vec_noterm / vmas_sps, "x"))
     steps20 = "o = v.reset()\nfor _ in range(20): v.step(np.zeros((v.num_envs, 6), np.float32))"
-    mem_batch = _rss_mb("import ppc_marl\nv = ppc_marl.FormationBatchEnv('default', "
-                        "n_copies=1024, seed=0)\n" + steps20)  # fmt: skip
-    mem_vec = _rss_mb("import ppc_marl\nv = ppc_marl.SharedPolicyVecEnv('default', "
-                      "n_copies=1024, seed=0)\n" + steps20)  # fmt: skip
+    mem_batch = _rss_mb(
+        "import ppc_marl\nv = ppc_marl.FormationBatchEnv('default', "
+        "n_copies=1024, seed=0)\n" + steps20
+    )
+    mem_vec = _rss_mb(
+        "import ppc_marl\nv = ppc_marl.SharedPolicyVecEnv('default', "
+        "n_copies=1024, seed=0)\n" + steps20
+    )
     mem_base = _rss_mb("import ppc_marl, stable_baselines3")
     mem_big = _rss_mb(
         "import ppc_marl\ne = ppc_marl.parallel_env(ppc_marl.random_tree_scenario(1000, seed=1))\n"
@@ -281,9 +317,13 @@ def run_bench(out: str | Path | None = "results/bench.json", quick: bool = False
         "for a in e.agents})"
     )
     mem_core = _rss_mb("import ppc_marl")
-    res["memory_mb"] = {"batch_env_1024x4": mem_batch, "vec_env_1024x4": mem_vec,
-                        "imports_with_sb3": mem_base, "env_n1000": mem_big,
-                        "imports_core": mem_core}  # fmt: skip
+    res["memory_mb"] = {
+        "batch_env_1024x4": mem_batch,
+        "vec_env_1024x4": mem_vec,
+        "imports_with_sb3": mem_base,
+        "env_n1000": mem_big,
+        "imports_core": mem_core,
+    }
     rows.append(("peak RSS, FormationBatchEnv 1024 x 4 (process, no SB3/torch)", mem_batch, "MB"))
     rows.append(("peak RSS, SharedPolicyVecEnv 1024 x 4 (process, SB3 + torch)", mem_vec, "MB"))
     rows.append(("  of which imports alone (ppc_marl + stable_baselines3)", mem_base, "MB"))

@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import closed_loop as cl
+from .core.records import Count
+from .rollout.simulator import TeamSimulator
 from .scenario import InitialState, Scenario, load_scenario
-from .simulator import TeamSimulator
 
 __all__ = ["check_scenario"]
 
@@ -20,24 +20,22 @@ def check_scenario(
 ) -> str:
     """Validate a scenario and run PPC on ``episodes`` seeded episodes of it.
 
-    The controller runs as the scenario intends it: at every physics step for a
-    continuous-time scenario (``control_period == dt`` or the paper's), else sampled at
-    the control period. Raises ``ValueError`` naming the episode and the envelope when
+    The controller runs as the scenario intends it: in continuous time (the adaptive
+    method) for a continuous-time scenario (``dt <= 1e-4``, as the paper's), else sampled
+    at the control period. Raises ``ValueError`` naming the episode and the envelope when
     PPC leaves an envelope or the state diverges; returns a one-line summary otherwise.
     """
     scn = load_scenario(target) if not isinstance(target, Scenario) else target
-    if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
     method = "continuous" if scn.dt <= 1e-4 else "zoh"
     n_periods = scn.n_steps if duration is None else max(1, round(duration / scn.control_period))
-    batch = episodes if scn.positions is None else 1
+    batch = episodes if scn.is_sampled else 1
     sim = TeamSimulator(scn, batch)
-    rng = np.random.default_rng(seed)
-    sim.reset(rng)
-    sim.advance(n_periods, sim.draw_noise(rng, n_periods), "ppc", method)
-    st = sim.stats
+    sim.reset([seed + b for b in range(batch)])
+    sim.advance(n_periods, "ppc", method)
     for b in range(batch):
-        if st[b, cl.STAT_DIVERGED]:
+        if sim.counts[b, Count.DIVERGED]:
             raise ValueError(f"{scn.name}: episode {b}: the state diverged under PPC")
         for label, arr, what in (
             ("distance", sim.min_mp[b], "edge"),
@@ -74,8 +72,10 @@ def _episode(par, seed: int, policy=None, max_steps: int | None = None):
     while par.agents and (max_steps is None or steps < max_steps):
         if policy is None:
             acts = {a: rng.uniform(-1, 1, 6).astype(np.float32) for a in par.agents}
-            acts = {a: np.where(np.isinf(par.action_space(a).high), 0.0, v).astype(np.float32)
-                    for a, v in acts.items()}  # fmt: skip
+            acts = {
+                a: np.where(np.isinf(par.action_space(a).high), 0.0, v).astype(np.float32)
+                for a, v in acts.items()
+            }
         else:
             acts = policy.act(obs)
         out = par.step(acts)
@@ -112,9 +112,10 @@ def check_env(env, *, seed: int = 0, num_cycles: int = 200, render: bool = True)
     from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, render_test
     from pettingzoo.test.state_test import state_test
 
-    from .env import FormationParallelEnv, parallel_to_aec
+    from .environments.parallel import FormationParallelEnv
+    from .environments.parallel import to_aec as parallel_to_aec
     from .policies import PPCPolicy
-    from .render import has_display
+    from .viz.render import has_display
 
     base = getattr(env, "unwrapped", env)
     if not isinstance(base, FormationParallelEnv):
@@ -163,8 +164,11 @@ def check_env(env, *, seed: int = 0, num_cycles: int = 200, render: bool = True)
         for agent, o in obs.items():
             space = probe.observation_space(agent)
             if o.dtype != space.dtype or o.shape != space.shape:
-                _fail("spaces", f"step {k}, {agent}: observation {o.dtype}{o.shape}, space "
-                      f"{space.dtype}{space.shape}")  # fmt: skip
+                _fail(
+                    "spaces",
+                    f"step {k}, {agent}: observation {o.dtype}{o.shape}, space "
+                    f"{space.dtype}{space.shape}",
+                )
             if not np.all(np.isfinite(o)):
                 _fail("finite", f"step {k}, {agent}: non-finite observation under random actions")
             if not space.contains(o):
@@ -188,8 +192,12 @@ def check_env(env, *, seed: int = 0, num_cycles: int = 200, render: bool = True)
 
     # locality: a non-neighbour's initial state does not reach agent i
     scn = base.scenario
-    nonlocal_pairs = [(i, j) for i in range(scn.n_agents) for j in range(scn.n_agents)
-                      if j != i and j not in scn.graph.neighbours(i)]  # fmt: skip
+    nonlocal_pairs = [
+        (i, j)
+        for i in range(scn.n_agents)
+        for j in range(scn.n_agents)
+        if j != i and j not in scn.graph.neighbours(i)
+    ]
     # every non-neighbour j of every agent i (capped), perturbing all of j's state
     rng = np.random.default_rng(seed + 7)
     if len(nonlocal_pairs) > 24:
@@ -198,7 +206,7 @@ def check_env(env, *, seed: int = 0, num_cycles: int = 200, render: bool = True)
     e1 = fresh(render_mode=None)
     o1, _ = e1.reset(seed=seed)
     u1 = PPCPolicy(e1).act(o1)
-    st = e1.sim.initial_states[0]
+    st = InitialState(*(e1.engine.state.init[0][:, c : c + 3].copy() for c in (0, 3, 6, 9)))
     for i, j in nonlocal_pairs:
         fields = {k: np.array(getattr(st, k)) for k in ("p", "q", "v", "omega")}
         for key, size in (("p", 1e-3), ("q", 1e-3), ("v", 0.05), ("omega", 0.05)):

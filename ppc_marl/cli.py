@@ -1,5 +1,9 @@
 """The ``ppc-marl`` command: ``evaluate``, ``paper``, ``train``, ``simulate``, ``render``,
-``check``, ``bench``, ``scenarios``."""
+``check``, ``bench``, ``scenarios``.
+
+A user error (an unknown scenario, a bad value) is one line on stderr and exit status 2;
+a check that fails is exit status 1.
+"""
 
 from __future__ import annotations
 
@@ -9,16 +13,33 @@ import sys
 import time
 from pathlib import Path
 
-__all__ = ["main"]
+__all__ = ["main", "UsageError"]
+
+
+class UsageError(Exception):
+    """A bad command line, reported as one line with exit status 2."""
 
 
 def _metrics_table(metrics: dict) -> str:
     keys = [
-        "envelopes_held", "velocity_envelopes_held", "min_margin_p", "min_margin_q",
-        "min_margin_v", "violation_steps", "collision_steps", "connectivity_loss_steps",
-        "singular_steps", "settling_time", "final_distance_error_max", "final_e_q_max",
-        "integral_u2", "saturation_fraction", "max_abs_force", "max_abs_torque",
-    ]  # fmt: skip
+        "envelopes_held",
+        "velocity_envelopes_held",
+        "min_margin_p",
+        "min_margin_q",
+        "min_margin_v",
+        "violation_steps",
+        "collision_steps",
+        "connectivity_loss_steps",
+        "singular_steps",
+        "held_at_bound",
+        "settling_time",
+        "final_distance_error_max",
+        "final_e_q_max",
+        "integral_u2",
+        "saturation_fraction",
+        "max_abs_force",
+        "max_abs_torque",
+    ]
     rows = []
     for k in keys:
         v = metrics[k]
@@ -27,52 +48,73 @@ def _metrics_table(metrics: dict) -> str:
 
 
 def _write_rollout(roll, out: Path, figures: bool) -> list[Path]:
-    from .plotting import paper_figures
-
     out.mkdir(parents=True, exist_ok=True)
     roll.to_csv(out / "trajectory.csv")
     (out / "metrics.json").write_text(json.dumps(roll.metrics, indent=2) + "\n")
     made = [out / "trajectory.csv", out / "metrics.json"]
     if figures:
+        from .viz.plotting import paper_figures
+
         made += paper_figures(roll, out)
     return made
 
 
+def _print_exits(roll) -> None:
+    for e in roll.exits:
+        where = f"edge {e['edge']}" if e["edge"] is not None else f"agent_{e['agent']}"
+        print(
+            f"  envelope left: level {e['level']}, {where}, at t = {e['time']:.6g} s "
+            f"(margin reached {e['margin']:.3g})"
+        )
+
+
 def cmd_paper(args) -> int:
-    from .simulate import simulate
+    from .rollout.simulate import simulate
 
     t0 = time.perf_counter()
-    roll = simulate("paper_n4", controller="ppc", seed=args.seed, duration=args.duration,
-                    method=args.method)  # fmt: skip
+    roll = simulate(
+        "paper_n4",
+        controller="ppc",
+        seed=args.seed,
+        duration=args.duration,
+        method=args.method,
+        rtol=args.rtol,
+        atol=args.atol,
+    )
     wall = time.perf_counter() - t0
     made = _write_rollout(roll, Path(args.out), figures=True)
     m = roll.metrics
+    tol = f", rtol={roll.metrics['rtol']:g}, atol={roll.metrics['atol']:g}" if "rtol" in m else ""
     print(
-        f"paper_n4 reproduction: PPC, method={args.method}, seed={args.seed}, "
+        f"paper_n4 reproduction: PPC, method={args.method}{tol}, seed={args.seed}, "
         f"{roll.t[-1]:.3g} s simulated in {wall:.2f} s wall (compile included on first use)"
     )
-    print("minimum normalized margins over every physics step (1: zero error, 0: on the bound):")
-    for k, (mp, mq) in enumerate(zip(m["min_margin_p_per_edge"], m["min_margin_q_per_edge"],
-                                     strict=True)):  # fmt: skip
+    print("minimum normalized margins over every step (1: zero error, 0: on the bound):")
+    for k, (mp, mq) in enumerate(
+        zip(m["min_margin_p_per_edge"], m["min_margin_q_per_edge"], strict=True)
+    ):
         a, b = roll.scenario.edges[k]
         print(f"  edge {k} ({a}-{b}): distance {mp:.4f}  orientation {mq:.4f}")
     per_agent = "  ".join(f"{v:.4f}" for v in m["min_margin_v_per_agent"])
     print(f"  velocity level per agent: {per_agent}")
+    _print_exits(roll)
     print(_metrics_table(m))
     print("wrote " + ", ".join(str(p) for p in made))
     held = m["envelopes_held"] and m["velocity_envelopes_held"]
     print("every envelope held with margin > 0" if held else "AN ENVELOPE WAS LEFT")
-    return 0 if held or args.method != "continuous" else 1
+    return 0 if held or args.method not in ("continuous", "solve_ivp") else 1
 
 
 def cmd_simulate(args) -> int:
+    from .rollout.simulate import simulate
     from .scenario import load_scenario
-    from .simulate import simulate
 
     scn = load_scenario(args.scenario)
-    roll = simulate(scn, controller=args.controller, seed=args.seed, duration=args.duration,
-                    method=args.method)  # fmt: skip
+    roll = simulate(
+        scn, controller=args.controller, seed=args.seed, duration=args.duration, method=args.method
+    )
     print(f"{scn.name}: controller={args.controller}, method={args.method}, seed={args.seed}")
+    _print_exits(roll)
     print(_metrics_table(roll.metrics))
     if args.out:
         made = _write_rollout(roll, Path(args.out), figures=args.figures)
@@ -85,7 +127,7 @@ def cmd_check(args) -> int:
     import io
 
     from .checker import check_env, check_scenario
-    from .env import parallel_env
+    from .environments.parallel import parallel_env
     from .scenario import load_scenario
 
     ok = True
@@ -106,44 +148,54 @@ def cmd_check(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    from .evaluation import run_evaluation
+    from .evaluation.judge import find_models, run_evaluation
 
+    if args.episodes < 1:
+        raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
+    if args.map_episodes < 0:
+        raise UsageError(f"--map-episodes must be >= 0, got {args.map_episodes}")
+    policies = args.policies or None
+    if policies is None:
+        models, where = find_models(args.models)
+        if where is None:
+            print(
+                f"note: no shipped models found (looked for {args.models} here and in the "
+                "source tree); evaluating the analytic policies only",
+                file=sys.stderr,
+            )
+        policies = ["ppc", "gradient", "zero", *models]
     t0 = time.perf_counter()
     res = run_evaluation(
-        out=args.out, scenarios=tuple(args.scenarios), policies=args.policies or None,
-        episodes=args.episodes, seed=args.seed, periods=tuple(args.periods),
-        scales=tuple(args.scales), map_episodes=args.map_episodes, workers=args.workers,
-        models_root=args.models, plots=not args.no_plots,
-    )  # fmt: skip
+        out=args.out,
+        scenarios=tuple(args.scenarios),
+        policies=policies,
+        episodes=args.episodes,
+        seed=args.seed,
+        periods=tuple(args.periods),
+        scales=tuple(args.scales),
+        map_episodes=args.map_episodes,
+        workers=args.workers,
+        plots=not args.no_plots,
+    )
     print((Path(args.out) / "summary.md").read_text())
-    print(f"wrote {args.out}/: episodes.csv, summary.json, summary.md, guarantee_map.csv, "
-          f"figures ({time.perf_counter() - t0:.0f} s)")  # fmt: skip
+    print(f"wrote {args.out}/: {', '.join(res['files'])} ({time.perf_counter() - t0:.0f} s)")
     return 0 if res["summary"] else 1
 
 
 def cmd_train(args) -> int:
-    from .training import main as train_main
+    from .rl.training import run_from_args
 
-    rest = [args.algo, "--scenario", args.scenario, "--seed", str(args.seed), "--runs", args.runs,
-            "--configs", args.configs]  # fmt: skip
-    if args.name:
-        rest += ["--name", args.name]
-    if args.timesteps:
-        rest += ["--timesteps", str(args.timesteps)]
-    if args.resume:
-        rest += ["--resume", args.resume]
-    return train_main(rest)
+    return run_from_args(args)
 
 
 def cmd_render(args) -> int:
     from PIL import Image
 
-    from .env import parallel_env
-    from .policies import GradientPolicy, PPCPolicy, RandomPolicy, ZeroPolicy
+    from .environments.parallel import parallel_env
+    from .policies import policy_for
 
     env = parallel_env(args.scenario, render_mode="rgb_array")
-    policy = {"ppc": PPCPolicy, "gradient": GradientPolicy, "zero": ZeroPolicy,
-              "random": RandomPolicy}[args.policy](env)  # fmt: skip
+    policy = policy_for(args.policy, env)
     obs, _ = env.reset(seed=args.seed)
     frames = [Image.fromarray(env.render())]
     step = 0
@@ -156,8 +208,10 @@ def cmd_render(args) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     ms = int(1000 * env.scenario.control_period * args.every)
     frames[0].save(out, save_all=True, append_images=frames[1:], duration=ms, loop=0)
-    print(f"wrote {out}: {len(frames)} frames, {step} steps of {env.scenario.name} "
-          f"({args.policy}, seed {args.seed})")  # fmt: skip
+    print(
+        f"wrote {out}: {len(frames)} frames, {step} steps of {env.scenario.name} "
+        f"({args.policy}, seed {args.seed})"
+    )
     return 0
 
 
@@ -166,8 +220,10 @@ def cmd_scenarios(args) -> int:
 
     for name in scenario_names():
         scn = load_scenario(name)
-        print(f"{name:<14} N={scn.n_agents:<4} M={scn.n_edges:<4} T={scn.control_period:g}s "
-              f"dt={scn.dt:g}s  {scn.description}")  # fmt: skip
+        print(
+            f"{name:<14} N={scn.n_agents:<4} M={scn.n_edges:<4} T={scn.control_period:g}s "
+            f"dt={scn.dt:g}s  {scn.description}"
+        )
     return 0
 
 
@@ -178,34 +234,57 @@ def cmd_bench(args) -> int:
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="ppc-marl", description=__doc__)
+def _positive(kind):
+    def parse(text):
+        v = kind(text)
+        if not v > 0:
+            raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+        return v
+
+    return parse
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``ppc-marl`` argument parser (choices derived from the registries)."""
+    from .controllers import names as controller_names
+    from .rl.options import add_train_arguments
+    from .rollout.simulate import SIMULATE_METHODS
+
+    controllers = list(controller_names())
+    p = argparse.ArgumentParser(prog="ppc-marl", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
 
     sp = sub.add_parser("paper", help="reproduce the paper's simulation (Figs. 2-6, CSV)")
     sp.add_argument("--out", default="results/paper", help="output folder")
     sp.add_argument("--seed", type=int, default=0)
-    sp.add_argument("--duration", type=float, default=10.0)
-    sp.add_argument("--method", default="continuous", choices=["continuous", "zoh", "solve_ivp"])
+    sp.add_argument("--duration", type=_positive(float), default=10.0)
+    sp.add_argument("--method", default="continuous", choices=list(SIMULATE_METHODS))
+    sp.add_argument(
+        "--rtol",
+        type=_positive(float),
+        default=None,
+        help="tolerances of the continuous method (default: the package's)",
+    )
+    sp.add_argument("--atol", type=_positive(float), default=None)
     sp.set_defaults(func=cmd_paper)
 
     ss = sub.add_parser("simulate", help="simulate a scenario in closed loop")
     ss.add_argument("scenario", nargs="?", default="default", help="name or .toml path")
-    ss.add_argument("--controller", default="ppc", choices=["ppc", "gradient", "zero"])
-    ss.add_argument("--method", default="zoh", choices=["continuous", "zoh", "solve_ivp"])
+    ss.add_argument("--controller", default="ppc", choices=controllers)
+    ss.add_argument("--method", default="zoh", choices=list(SIMULATE_METHODS))
     ss.add_argument("--seed", type=int, default=0)
-    ss.add_argument("--duration", type=float, default=None)
+    ss.add_argument("--duration", type=_positive(float), default=None)
     ss.add_argument("--out", default=None, help="write CSV, metrics.json (and figures)")
     ss.add_argument("--figures", action="store_true", help="with --out: also the figures")
     ss.set_defaults(func=cmd_simulate)
 
     sc = sub.add_parser("check", help="validate scenarios, run PPC on them and check the env")
     sc.add_argument("targets", nargs="+", help="scenario names or .toml paths")
-    sc.add_argument("--episodes", type=int, default=5)
+    sc.add_argument("--episodes", type=_positive(int), default=5)
     sc.add_argument("--seed", type=int, default=0)
     sc.add_argument(
         "--env-cycles",
-        type=int,
+        type=_positive(int),
         default=1000,
         help="episode length for the env checks (the scenario's, capped)",
     )
@@ -219,14 +298,14 @@ def main(argv: list[str] | None = None) -> int:
         "--policies",
         nargs="*",
         default=None,
-        help="ppc, gradient, zero and/or model folders (default: all shipped)",
+        help=f"{', '.join(controllers)} and/or model folders (default: all shipped)",
     )
     se.add_argument("--models", default="baselines/models", help="folder of shipped models")
     se.add_argument("--episodes", type=int, default=100)
     se.add_argument("--seed", type=int, default=0)
     se.add_argument(
         "--periods",
-        type=float,
+        type=_positive(float),
         nargs="+",
         default=[0.01, 0.02, 0.04, 0.06, 0.08],
         help="guarantee map: control periods [s]",
@@ -239,27 +318,20 @@ def main(argv: list[str] | None = None) -> int:
         help="guarantee map: disturbance scales",
     )
     se.add_argument("--map-episodes", type=int, default=20)
-    se.add_argument("--workers", type=int, default=2)
+    se.add_argument("--workers", type=_positive(int), default=2)
     se.add_argument("--no-plots", action="store_true")
     se.set_defaults(func=cmd_evaluate)
 
     st = sub.add_parser("train", help="train a stable-baselines3 baseline")
-    st.add_argument("algo", choices=["ppo", "residual_ppo", "sac"])
-    st.add_argument("--scenario", default="default")
-    st.add_argument("--name", default=None)
-    st.add_argument("--seed", type=int, default=0)
-    st.add_argument("--timesteps", type=int, default=None)
-    st.add_argument("--runs", default="runs")
-    st.add_argument("--configs", default="baselines/configs")
-    st.add_argument("--resume", default=None)
+    add_train_arguments(st)
     st.set_defaults(func=cmd_train)
 
     sr = sub.add_parser("render", help="an animated GIF of one episode")
     sr.add_argument("scenario", nargs="?", default="default")
-    sr.add_argument("--policy", default="ppc", choices=["ppc", "gradient", "zero", "random"])
+    sr.add_argument("--policy", default="ppc", choices=[*controllers, "random"])
     sr.add_argument("--seed", type=int, default=0)
-    sr.add_argument("--steps", type=int, default=250, help="env steps to run at most")
-    sr.add_argument("--every", type=int, default=5, help="render every this many steps")
+    sr.add_argument("--steps", type=_positive(int), default=250, help="env steps to run at most")
+    sr.add_argument("--every", type=_positive(int), default=5, help="render every this many steps")
     sr.add_argument("--out", default="results/render.gif")
     sr.set_defaults(func=cmd_render)
 
@@ -270,9 +342,17 @@ def main(argv: list[str] | None = None) -> int:
     sb.add_argument("--out", default="results/bench.json")
     sb.add_argument("--quick", action="store_true", help="fewer repetitions")
     sb.set_defaults(func=cmd_bench)
+    return p
 
-    args = p.parse_args(argv)
-    return int(args.func(args) or 0)
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (UsageError, ValueError, TypeError, FileNotFoundError, FileExistsError) as exc:
+        # bad input (a scenario, a value): one line, not a traceback
+        print(f"ppc-marl {args.command}: error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

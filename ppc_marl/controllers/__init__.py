@@ -1,6 +1,47 @@
-"""Controllers: the paper's PPC protocol and the classic gradient baseline (numba kernels)."""
+"""Controllers: the registry (this table is the one list of them), their laws and kernels.
 
-from .gradient import GRADIENT_DEFAULTS
-from .ppc import pack_agents, pack_edges
+================  ===============================================================
+name              law
+================  ===============================================================
+``ppc``           the paper's prescribed performance protocol (:mod:`.ppc`)
+``gradient``      distance gradient + damping + orientation consensus (:mod:`.gradient`)
+``zero``          no force and no torque (:mod:`.zero`)
+================  ===============================================================
 
-__all__ = ["GRADIENT_DEFAULTS", "pack_agents", "pack_edges"]
+Everything that offers a choice of controller derives it from :data:`CONTROLLERS`:
+``simulate``'s validation, the command line, the policies on observations
+(:func:`ppc_marl.policies.policy_for`) and the solve_ivp reference. A new controller is
+a module with the interface of :mod:`.base` and one line below (CONTRIBUTING.md).
+"""
+
+from __future__ import annotations
+
+from ..sim.laws import register
+from . import gradient, ppc, zero
+from .base import Controller
+
+__all__ = ["CONTROLLERS", "Controller", "controller", "names"]
+
+CONTROLLERS: dict[str, Controller] = {
+    c.name: c
+    for c in (
+        Controller("ppc", "the paper's prescribed performance protocol", ppc, own_envelope=True),
+        Controller("gradient", "distance gradient with damping, orientation consensus", gradient),
+        Controller("zero", "no force and no torque (falls under gravity)", zero),
+    )
+}
+for _c in CONTROLLERS.values():
+    register(_c.module.Params, _c.module)
+
+
+def names() -> tuple[str, ...]:
+    """The registered controllers' names."""
+    return tuple(CONTROLLERS)
+
+
+def controller(name: str) -> Controller:
+    """The registered controller ``name``; a ValueError lists the valid names."""
+    try:
+        return CONTROLLERS[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"controller must be one of {names()}, got {name!r}") from None

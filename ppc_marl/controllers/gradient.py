@@ -2,7 +2,7 @@
 orientation consensus (Krick, Broucke & Francis 2009; Dimarogonas & Johansson 2009 for
 trees). It has no performance guarantee: no envelope, no collision or connectivity bound.
 
-Per agent ``i``, from the same local data as PPC::
+Per agent ``i``, from the same local view as PPC::
 
     f_i   = -k_p sum_j e_p,k (p_i - p_j) - k_v v_i + m_hat g e_z
     tau_i = -k_q J_q^{-1}(q_i) sum_j D_ik e_q,k - k_w omega_i
@@ -13,93 +13,77 @@ feed-forward: the one piece of model knowledge this baseline has and PPC does no
 
 from __future__ import annotations
 
-import numpy as np
-from numba import njit
+import math
+from typing import NamedTuple
 
-from ..kinematics import jq_inv
-from .ppc import gather_neighbours, team_errors
+from ..core.jit import kernel
+from ..core.kinematics import jq_inv_apply
+from ..core.records import L_D2, L_E_Q, L_EULER, L_REL_P, L_VEL
 
-__all__ = ["GRADIENT_DEFAULTS", "pack_gains", "gradient_agent_law", "gradient_team"]
+__all__ = ["Params", "MEM_WIDTH", "DEFAULTS", "pack", "init", "act", "margin"]
 
 #: Default gains ``k_p`` [N/m^3], ``k_v`` [N s/m], ``k_q`` [N m/rad], ``k_w`` [N m s/rad],
 #: hand-tuned on ``default`` at its 20 ms period (10 seeds: final distance errors about
 #: 0.04 m, no saturation); a stiff ``k_p`` is what holds the formation against the
 #: mass-dependent part of gravity the nominal feed-forward misses.
-GRADIENT_DEFAULTS = {"k_p": 10.0, "k_v": 8.0, "k_q": 10.0, "k_w": 4.0}
+DEFAULTS = {"k_p": 10.0, "k_v": 8.0, "k_q": 10.0, "k_w": 4.0}
+MEM_WIDTH = 0
 
 
-def pack_gains(scenario, **gains) -> np.ndarray:
-    """``[k_p, k_v, k_q, k_w, m_hat g]``; unknown gain names raise ``TypeError``."""
-    unknown = sorted(set(gains) - set(GRADIENT_DEFAULTS))
+class Params(NamedTuple):
+    k_p: float
+    k_v: float
+    k_q: float
+    k_w: float
+    mg: float  # nominal weight m_hat g [N]
+
+
+def pack(scenario, **gains) -> Params:
+    """Gains (``DEFAULTS`` overridden by ``gains``); unknown names raise ``TypeError``."""
+    unknown = sorted(set(gains) - set(DEFAULTS))
     if unknown:
-        raise TypeError(f"unknown gradient gain(s) {unknown}; valid: {sorted(GRADIENT_DEFAULTS)}")
-    g = {**GRADIENT_DEFAULTS, **gains}
+        raise TypeError(f"unknown gradient gain(s) {unknown}; valid: {sorted(DEFAULTS)}")
+    g = {**DEFAULTS, **gains}
     for k, val in g.items():
         if not float(val) >= 0:
             raise ValueError(f"gradient gain {k} must be >= 0, got {val}")
     m_hat = 0.5 * (scenario.mass[0] + scenario.mass[1])
-    return np.array([g["k_p"], g["k_v"], g["k_q"], g["k_w"], m_hat * scenario.gravity])
+    return Params(
+        float(g["k_p"]), float(g["k_v"]), float(g["k_q"]), float(g["k_w"]), m_hat * scenario.gravity
+    )
 
 
-@njit(cache=True)
-def gradient_agent_law(
-    n_slots: int,
-    rel_p: np.ndarray,
-    eq_seen: np.ndarray,
-    d2: np.ndarray,
-    v: np.ndarray,
-    phi: float,
-    theta: float,
-    gains: np.ndarray,
-    u: np.ndarray,
-) -> None:
-    """One agent's gradient law. rel_p, eq_seen : (K, 3); d2 : (K,); v : (6,); u : (6,)."""
-    kp, kv, kq, kw, mg = gains[0], gains[1], gains[2], gains[3], gains[4]
-    a = np.zeros(3)
-    b = np.zeros(3)
-    for s in range(n_slots):
-        ep = rel_p[s, 0] ** 2 + rel_p[s, 1] ** 2 + rel_p[s, 2] ** 2 - d2[s]
-        for c in range(3):
-            a[c] += ep * rel_p[s, c]
-            b[c] += eq_seen[s, c]
-    ji = jq_inv(phi, theta)
-    for c in range(3):
-        u[c] = -kp * a[c] - kv * v[c]
-        u[3 + c] = -kq * (ji[c, 0] * b[0] + ji[c, 1] * b[1] + ji[c, 2] * b[2]) - kw * v[3 + c]
-    u[2] += mg
+@kernel(internal=True)
+def init(ns, view, t, params, i, mem) -> None:
+    """No memory."""
 
 
-@njit(cache=True)
-def gradient_team(
-    x: np.ndarray,
-    edges: np.ndarray,
-    edge_f: np.ndarray,
-    ptr: np.ndarray,
-    nbr: np.ndarray,
-    edg: np.ndarray,
-    sgn: np.ndarray,
-    gains: np.ndarray,
-    scratch: np.ndarray,
-    u: np.ndarray,
-) -> None:
-    """The gradient law for one team: ``u`` (N, 6) from ``x`` (N, NX)."""
-    n = x.shape[0]
-    m = edges.shape[0]
-    euler = scratch[0:n, 0:3]
-    e_q = scratch[n : n + m, 0:3]
-    e_p = scratch[n : n + m, 3]
-    team_errors(x, edges, edge_f, euler, e_p, e_q)
-    kmax = (scratch.shape[0] - n - m) // 3
-    base = n + m
-    rel_p = scratch[base : base + kmax, 0:3]
-    eq_seen = scratch[base + kmax : base + 2 * kmax, 0:3]
-    d2 = scratch[base + 2 * kmax : base + 3 * kmax, 0]
-    v = np.empty(6)
-    for i in range(n):
-        ns = gather_neighbours(x, i, ptr, nbr, edg, sgn, e_q, rel_p, eq_seen)
-        for s in range(ns):
-            d2[s] = edge_f[edg[ptr[i] + s], 0]
-        for c in range(3):
-            v[c] = x[i, 7 + c]
-            v[3 + c] = x[i, 10 + c]
-        gradient_agent_law(ns, rel_p, eq_seen, d2, v, euler[i, 0], euler[i, 1], gains, u[i])
+@kernel(internal=True)
+def act(ns, view, t, params, i, mem, u, held) -> None:
+    """The gradient law of one agent: ``u`` (6,) [N, N m]."""
+    a0 = a1 = a2 = 0.0
+    b0 = b1 = b2 = 0.0
+    sl, own = view.slots, view.own
+    for s in range(ns):
+        rx, ry, rz = sl[s, L_REL_P], sl[s, L_REL_P + 1], sl[s, L_REL_P + 2]
+        ep = rx * rx + ry * ry + rz * rz - sl[s, L_D2]
+        a0 += ep * rx
+        a1 += ep * ry
+        a2 += ep * rz
+        b0 += sl[s, L_E_Q]
+        b1 += sl[s, L_E_Q + 1]
+        b2 += sl[s, L_E_Q + 2]
+    j0, j1, j2 = jq_inv_apply(own[L_EULER], own[L_EULER + 1], b0, b1, b2)
+    v = L_VEL
+    u[0] = -params.k_p * a0 - params.k_v * own[v]
+    u[1] = -params.k_p * a1 - params.k_v * own[v + 1]
+    u[2] = -params.k_p * a2 - params.k_v * own[v + 2] + params.mg
+    u[3] = -params.k_q * j0 - params.k_w * own[v + 3]
+    u[4] = -params.k_q * j1 - params.k_w * own[v + 4]
+    u[5] = -params.k_q * j2 - params.k_w * own[v + 5]
+
+
+@kernel(internal=True)
+def margin(ns, view, t, params, i, mem) -> float:
+    """No envelope of its own."""
+    return math.inf

@@ -1,0 +1,150 @@
+"""The one way the package compiles: :func:`kernel`, and the first-run compile notice.
+
+Every compiled function is ``numba.njit`` with
+
+* ``cache=True``: compiled once per machine, loaded from disk afterwards;
+* ``error_model="numpy"``: a division by zero gives ``inf`` or ``nan`` instead of raising
+  ``ZeroDivisionError`` from inside a kernel (a diverging state is then detected and
+  ends that copy's episode, see :mod:`ppc_marl.sim.monitor`);
+* ``nogil=True``.
+
+``kernel(inline=True)`` marks a *template*: a function taking another kernel as an
+argument (a controller's law). numba inlines it into each caller, where the law is a
+static call, so the callers stay cacheable (a kernel passed as a value would not be).
+
+**Where the cache lives.** numba's on-disk cache does not notice a change in *another*
+file that a cached kernel calls or whose constants it baked in: it would load stale
+machine code. So the package keeps its kernels in a cache directory of its own, keyed
+by a hash of every source file of the package: ``$PPC_MARL_CACHE_DIR``, else
+``$NUMBA_CACHE_DIR/ppc_marl``, else ``~/.cache/ppc_marl`` (``$XDG_CACHE_HOME``), each
+with one subdirectory per source hash. Any edit starts a fresh cache; identical sources
+share one. Only the package's kernels go there (numba's global setting is untouched).
+
+The first time a process compiles one of the package's kernels (an empty cache, or
+sources that changed), one line goes to stderr: ``PPC_MARL_QUIET=1`` silences it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import sys
+import time
+from pathlib import Path
+
+from numba import njit
+from numba.core import config, event
+
+__all__ = ["kernel", "compile_seconds", "cache_dir", "source_hash"]
+
+# no_cfunc_wrapper: the package never calls a kernel through a C function pointer
+_OPTIONS = {"error_model": "numpy", "nogil": True, "no_cfunc_wrapper": True}
+
+
+def source_hash() -> str:
+    """A hash of every ``.py`` file of the package (content, not time stamps)."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha1()
+    for path in sorted(root.rglob("*.py")):
+        h.update(str(path.relative_to(root)).encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _cache_root() -> Path:
+    if os.environ.get("PPC_MARL_CACHE_DIR"):
+        return Path(os.environ["PPC_MARL_CACHE_DIR"])
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return Path(os.environ["NUMBA_CACHE_DIR"]) / "ppc_marl"
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "ppc_marl"
+
+
+_CACHE_DIR = _cache_root() / source_hash()
+
+
+def cache_dir() -> Path:
+    """The directory this installation's compiled kernels are cached in."""
+    return _CACHE_DIR
+
+
+def _enable_cache(dispatcher):
+    """Cache ``dispatcher`` in :func:`cache_dir` (numba's setting restored at once)."""
+    previous = config.CACHE_DIR
+    try:
+        _CACHE_DIR.mkdir(parents=True, exist_ok=True)
+        config.CACHE_DIR = str(_CACHE_DIR)
+        dispatcher.enable_caching()
+    except OSError:  # an unwritable location: numba's own default place
+        config.CACHE_DIR = previous
+        dispatcher.enable_caching()
+    finally:
+        config.CACHE_DIR = previous
+    return dispatcher
+
+
+def kernel(fn=None, *, parallel: bool = False, inline: bool = False, internal: bool = False):
+    """Compile ``fn`` with the package's options (see the module docstring).
+
+    ``internal``: only ever called from other kernels, never from Python: numba then
+    skips the Python wrapper, whose unboxing of record arguments costs compile time.
+    (Calling such a kernel from Python crashes the interpreter: give Python callers a
+    plain kernel or a numpy twin.)
+    """
+
+    def wrap(f):
+        if inline:
+            return njit(inline="always", error_model="numpy")(f)
+        extra = {"no_cpython_wrapper": True} if internal else {}
+        return _enable_cache(njit(parallel=parallel, **_OPTIONS, **extra)(f))
+
+    return wrap if fn is None else wrap(fn)
+
+
+class _CompileNotice(event.Listener):
+    """Prints one line when the package first compiles in this process; sums the time."""
+
+    def __init__(self):
+        self.depth = 0
+        self.noticed = False
+        self.seconds = 0.0
+        self._t0 = 0.0
+
+    @staticmethod
+    def _ours(ev) -> bool:
+        disp = ev.data.get("dispatcher") if isinstance(ev.data, dict) else None
+        mod = getattr(getattr(disp, "py_func", None), "__module__", "") or ""
+        return mod.startswith("ppc_marl")
+
+    def on_start(self, ev):
+        if not self._ours(ev):
+            return
+        if self.depth == 0:
+            self._t0 = time.perf_counter()
+            if not self.noticed and os.environ.get("PPC_MARL_QUIET", "") in ("", "0"):
+                name = ev.data["dispatcher"].py_func.__qualname__
+                print(
+                    f"ppc_marl: compiling numba kernels ({name}, ...): first run only, "
+                    f"cached in {_CACHE_DIR}",
+                    file=sys.stderr,
+                    flush=True,
+                )
+            self.noticed = True
+        self.depth += 1
+
+    def on_end(self, ev):
+        if not self._ours(ev):
+            return
+        self.depth -= 1
+        if self.depth == 0:
+            self.seconds += time.perf_counter() - self._t0
+
+
+_NOTICE = _CompileNotice()
+event.register("numba:compile", _NOTICE)
+
+
+def compile_seconds() -> float:
+    """Seconds this process has spent compiling the package's kernels (0 when every
+    kernel came from the cache)."""
+    return _NOTICE.seconds

@@ -1,0 +1,268 @@
+"""A batched env for parameter sharing: one entry per (copy, agent), no framework needed.
+
+``FormationBatchEnv("default", n_copies=1024)`` runs 1024 independent teams natively
+batched in the compiled step (no SuperSuit, no per-team Python environments), with
+stable-baselines3's ``VecEnv`` calling convention but without importing it (or torch):
+``reset() -> obs``, ``step(actions) -> (obs, rewards, dones, infos)``, arrays over
+entries. :class:`~ppc_marl.rl.vec_env.SharedPolicyVecEnv` is the same env as an SB3
+``VecEnv``.
+
+``num_envs = n_copies * n_agents``; entry ``b * N + i`` is agent ``i`` of copy ``b``
+(agent-major within a copy). A single shared policy acting on the entries is
+decentralized execution: each entry's observation is that agent's local one.
+
+Semantics (SB3's): autoreset (a finished copy is reset at once and the new first
+observation returned; ``infos[e]["terminal_observation"]`` holds the last one);
+``infos[e]["TimeLimit.truncated"]`` when the copy ended at ``max_cycles`` without
+terminating; ``seed(s)`` gives copy ``b`` the seed ``s + b``: its first episode equals
+``parallel_env(...).reset(seed=s + b)`` with the same actions, and each autoreset
+continues the copy's stream as the single env's unseeded ``reset()`` continues it.
+Every copy draws from its own stream (NumPy's PCG64, bit for bit, held in an array:
+:mod:`ppc_marl.core.rng`), so one copy's resets never change another's trajectory.
+
+One compiled call steps every copy (:func:`ppc_marl.environments.step.step_parallel`:
+actions, gust noise, physics, task, observations), in parallel over chunks of copies,
+and one more starts the episodes of the copies that finished; Python only builds the
+``infos`` of those copies.
+
+For speed, ``infos`` of entries whose copy did not finish share one empty dict (SB3's
+wrappers copy before they write). Per-step arrays, (copies, agents) or (copies,
+edges), are attributes: ``last_costs``, ``last_terms`` (B, N_TERMS, N), ``last_flags``
+(B, M, 3: envelope left, collided, disconnected), ``last_margins``, ``last_e_p``,
+``last_e_q``, ``last_u`` [N, N m], ``last_saturated``, ``last_done``,
+``last_terminated``, ``last_reason_codes``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..scenario import Scenario
+from ..task.termination import REASONS
+from .engine import StepEngine
+from .options import validate_seed
+from .parallel import FormationParallelEnv
+from .step import A_COST, A_REWARD, A_SATURATED, C_DONE, C_REASON, C_TRUNCATED, O_EP, O_EQ, O_MARGIN
+
+__all__ = ["FormationBatchEnv"]
+
+
+class FormationBatchEnv:
+    """``n_copies`` teams of a scenario as one batched env with an entry per agent.
+
+    Parameters
+    ----------
+    scenario : str or Scenario
+    n_copies : int
+    seed : int, optional
+        Seeds copy ``b`` with ``seed + b`` at the first ``reset()``.
+    autoreset : bool
+        ``False`` freezes a finished copy (for evaluation: one episode per copy); its
+        entries keep returning ``done=True`` and zero reward.
+    **env_kwargs
+        As :class:`FormationParallelEnv` (``max_cycles``, ``reward_weights``,
+        ``team_reward``, ``terminate_on``, ``observe_position``, ``obs_dtype``, scenario
+        overrides).
+    """
+
+    def __init__(
+        self,
+        scenario: str | Scenario = "default",
+        n_copies: int = 1,
+        seed: int | None = None,
+        autoreset: bool = True,
+        **env_kwargs,
+    ):
+        if isinstance(n_copies, bool) or not isinstance(n_copies, (int, np.integer)):
+            raise TypeError(f"n_copies must be an integer >= 1, got {n_copies!r}")
+        if int(n_copies) < 1:
+            raise ValueError(f"n_copies must be >= 1, got {n_copies}")
+        if env_kwargs.get("render_mode") not in (None, "rgb_array"):
+            raise ValueError(f"{type(self).__name__} renders copy 0 as rgb_array only")
+        # one template env holds the validated options, spaces and layout (and renders)
+        self.template = FormationParallelEnv(scenario, **env_kwargs)
+        t = self.template
+        self.scenario = scn = t.scenario
+        self.layout = t.layout
+        self.action_scale = t.action_scale
+        self.possible_agents = t.possible_agents
+        self.render_mode = t.render_mode
+        self.n_copies = b = int(n_copies)
+        self.n_agents = n = scn.n_agents
+        self.autoreset = bool(autoreset)
+        o = t.options
+        self.engine = StepEngine(
+            scn,
+            b,
+            weights=o.weights,
+            team_reward=o.team_reward,
+            terminate_on=o.terminate_on,
+            max_cycles=o.max_cycles,
+            n_slots=t.layout.n_slots,
+            observe_position=o.observe_position,
+            obs_dtype=o.obs_dtype,
+            autoreset=autoreset,
+        )
+        self.num_envs = b * n
+        self.observation_space = t.observation_space("agent_0")
+        self.action_space = t.action_space("agent_0")
+        self.reset_infos: list[dict] = [{} for _ in range(self.num_envs)]
+        self._copy_seeds: list[int | None] = [None] * b
+        if seed is not None:
+            self.seed(seed)
+        self._frozen = np.zeros(b, bool)
+        self._actions = None
+        self._empty_info: dict = {}
+        self._started = False
+        m = scn.n_edges
+        self.last_costs = np.zeros((b, n))
+        self.last_e_p = np.zeros((b, m))
+        self.last_e_q = np.zeros((b, m, 3))
+        self.last_reason_codes = np.zeros(b, np.int64)
+
+    # ------------------------------------------------------------------ settings
+    @property
+    def max_cycles(self) -> int:
+        return self.engine.task.max_cycles
+
+    @max_cycles.setter
+    def max_cycles(self, value) -> None:
+        from .options import _positive_int
+
+        v = _positive_int("max_cycles", value)
+        self.engine.task = self.engine.task._replace(max_cycles=v)
+        self.template.max_cycles = v
+
+    @property
+    def sim(self):
+        """The copies' records (``state``, ``plant``, ``monitor``): the engine."""
+        return self.engine
+
+    # ------------------------------------------------------------------ VecEnv API
+    def seed(self, seed: int | None = None):
+        """Copy ``b`` gets ``seed + b`` at the next ``reset()``; returns per-entry seeds."""
+        if seed is None:
+            seed = int(np.random.SeedSequence().generate_state(1)[0])
+        base = validate_seed(seed)
+        self._copy_seeds = [base + b for b in range(self.n_copies)]
+        return [s for s in self._copy_seeds for _ in range(self.n_agents)]
+
+    def seed_copies(self, seeds) -> None:
+        """Give copy ``b`` the seed ``seeds[b]`` (one per copy) at the next ``reset()``."""
+        seeds = [validate_seed(s) for s in seeds]
+        if len(seeds) != self.n_copies:
+            raise ValueError(
+                f"seed_copies needs {self.n_copies} seeds (one per copy), got {len(seeds)}"
+            )
+        self._copy_seeds = list(seeds)
+
+    def reset(self):
+        # seeded copies restart their streams; the others continue theirs
+        eng = self.engine
+        seeded = [b for b, s in enumerate(self._copy_seeds) if s is not None]
+        if seeded:
+            eng.seed(seeded, [self._copy_seeds[b] for b in seeded])
+        self._copy_seeds = [None] * self.n_copies
+        self._actions = None  # a pending step_async belongs to the previous episodes
+        obs = np.zeros((self.n_copies, self.n_agents, self.layout.size), eng.obs_dtype)
+        failed = eng.start(np.arange(self.n_copies), obs)
+        self._check_failed(failed, np.arange(self.n_copies))
+        self._started = True
+        self._frozen[:] = False
+        self.reset_infos = [{} for _ in range(self.num_envs)]
+        return obs.reshape(self.num_envs, -1)
+
+    def _check_failed(self, failed, copies) -> None:
+        if failed.any():
+            raise ValueError(
+                f"scenario {self.scenario.name!r}: could not sample a valid initial formation "
+                f"for copy {int(copies[np.argmax(failed)])}"
+            )
+
+    def step(self, actions):
+        """``(obs, rewards, dones, infos)`` after one control period of every copy."""
+        self.step_async(actions)
+        return self.step_wait()
+
+    def step_async(self, actions) -> None:
+        if not self._started:
+            raise RuntimeError("reset() must be called before step()")
+        a = np.asarray(actions)
+        if a.shape != (self.num_envs, 6):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 6), got {a.shape}")
+        if a.dtype.kind not in "fiu":
+            raise ValueError(f"actions must be numeric, got dtype {a.dtype}")
+        a = a.astype(np.float64)
+        bad = np.flatnonzero(~np.isfinite(a).all(axis=1))
+        if len(bad):
+            e = int(bad[0])
+            raise ValueError(
+                f"entry {e} (copy {e // self.n_agents}, agent_{e % self.n_agents}) has a "
+                f"non-finite action {a[e].tolist()}"
+            )
+        self._actions = np.ascontiguousarray(a).reshape(self.n_copies, self.n_agents, 6)
+
+    def step_wait(self):
+        if self._actions is None:
+            raise RuntimeError("step_wait() without step_async()")
+        actions, self._actions = self._actions, None
+        eng = self.engine
+        n, size = self.n_agents, self.layout.size
+        frozen = self._frozen.copy()
+        out = eng.step(frozen, actions, size)
+        codes = out.copy[:, C_REASON].copy()
+        done = out.copy[:, C_DONE] > 0
+        truncated = out.copy[:, C_TRUNCATED] > 0
+        # per-step arrays (copies x agents / edges) for evaluation, before any reset
+        self.last_costs = out.agent[:, :, A_COST].copy()
+        self.last_terms = out.terms.copy()
+        self.last_flags = out.flags.copy()
+        self.last_margins = out.edge[:, :, O_MARGIN].copy()
+        self.last_e_p = out.edge[:, :, O_EP].copy()
+        self.last_e_q = out.edge[:, :, O_EQ : O_EQ + 3].copy()
+        self.last_u = out.u.copy()
+        self.last_saturated = out.agent[:, :, A_SATURATED] > 0
+        self.last_done = done
+        self.last_terminated = codes > 0
+        self.last_reason_codes = codes
+        rewards = out.agent[:, :, A_REWARD].reshape(-1).astype(np.float32)
+        obs = out.obs
+        finished = np.flatnonzero(done)
+        infos = [self._empty_info] * self.num_envs
+        if len(finished):
+            ends = out.term_obs.reshape(self.num_envs, size)
+            if self.autoreset:
+                self._check_failed(eng.start(finished, obs), finished)
+            else:
+                self._frozen[finished] = True
+            trunc_l = truncated.tolist()
+            costs = self.last_costs
+            for c in finished.tolist():
+                why = None if codes[c] == 0 else REASONS[codes[c]]
+                for i in range(n):
+                    e = c * n + i
+                    infos[e] = {
+                        "terminal_observation": ends[e],
+                        "TimeLimit.truncated": trunc_l[c],
+                        "termination_reason": why,
+                        "cost": float(costs[c, i]),
+                    }
+        dones = np.repeat(done | frozen, n)
+        return obs.reshape(self.num_envs, size), rewards, dones, infos
+
+    @property
+    def last_reasons(self) -> list:
+        """Each copy's termination reason at the last step (None: it went on)."""
+        return [None if c == 0 else REASONS[c] for c in self.last_reason_codes.tolist()]
+
+    def close(self) -> None:
+        self.template.close()
+
+    def render(self, mode: str | None = None):
+        """Frame of copy 0 (``rgb_array``)."""
+        t = self.template
+        t.engine.state.x[0] = self.engine.state.x[0]
+        t.engine.state.periods[0] = self.engine.state.periods[0]
+        if t.render_mode is None:
+            t.render_mode = "rgb_array"
+        return t.render()

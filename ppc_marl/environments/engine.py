@@ -1,0 +1,140 @@
+"""The records of an env's copies and the calls of the compiled step (shared by the
+ParallelEnv, with one copy, and the batched env)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..core.rng import seeded_states
+from ..scenario.packing import new_batch, pack_sampling, pack_setup
+from ..task.actions import action_box
+from ..task.reward import N_TERMS, RewardWeights
+from ..task.termination import terminate_mask
+from .step import (
+    AGENT_OUT,
+    CHUNKS,
+    COPY_OUT,
+    EDGE_OUT,
+    StepOutput,
+    TaskSpec,
+    start_range,
+    step_parallel,
+    step_range,
+)
+
+__all__ = ["StepEngine", "PARALLEL_MIN_COPIES"]
+
+#: Batches at least this large run on every core.
+PARALLEL_MIN_COPIES = 16
+
+
+class StepEngine:
+    """``n_copies`` copies of a scenario's environment step.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    n_copies : int
+    weights : RewardWeights
+    team_reward : bool
+    terminate_on : tuple of str
+    max_cycles : int
+    n_slots : int
+    observe_position : bool
+    obs_dtype : numpy dtype (float32 or float64)
+    autoreset : bool
+    """
+
+    def __init__(
+        self,
+        scenario,
+        n_copies,
+        *,
+        weights: RewardWeights,
+        team_reward: bool,
+        terminate_on,
+        max_cycles: int,
+        n_slots: int,
+        observe_position: bool,
+        obs_dtype,
+        autoreset: bool,
+    ):
+        self.scenario = scn = scenario
+        self.n_copies = b = int(n_copies)
+        self.setup = pack_setup(scn)
+        self.spec = pack_sampling(scn)
+        self.batch = new_batch(scn, b)
+        # unseeded copies draw from fresh entropy, as np.random.default_rng() would
+        fresh = np.random.SeedSequence().generate_state(b, dtype=np.uint64)
+        self.batch.state.stream[:] = seeded_states([int(s) for s in fresh])
+        self.box = action_box(self.setup.physics.u_max)
+        self.task = TaskSpec(
+            weights.as_array(),
+            terminate_mask(terminate_on),
+            self.box,
+            bool(team_reward),
+            int(max_cycles),
+            int(n_slots),
+            bool(observe_position),
+        )
+        self.autoreset = bool(autoreset)
+        self.obs_dtype = np.dtype(obs_dtype)
+        self.obs_size = None
+        n, m = scn.n_agents, scn.n_edges
+        self._buffers = dict(
+            agent=np.zeros((b, n, AGENT_OUT.width)),
+            terms=np.zeros((b, N_TERMS, n)),
+            u=np.zeros((b, n, 6)),
+            edge=np.zeros((b, m, EDGE_OUT.width)),
+            flags=np.zeros((b, m, 3)),
+            copy=np.zeros((b, COPY_OUT.width), np.int64),
+        )
+
+    @property
+    def state(self):
+        return self.batch.state
+
+    @property
+    def monitor(self):
+        return self.batch.monitor
+
+    @property
+    def plant(self) -> np.ndarray:
+        return self.batch.plant
+
+    @property
+    def t(self) -> np.ndarray:
+        """Each copy's time since its episode started, (B,) [s]."""
+        ph = self.setup.physics
+        return self.batch.state.periods * (ph.substeps * ph.dt)
+
+    def seed(self, copies, seeds) -> None:
+        """Give copies ``copies`` the streams of ``np.random.default_rng(seed)``."""
+        self.batch.state.stream[np.asarray(copies, dtype=np.int64)] = seeded_states(seeds)
+
+    def step(self, frozen: np.ndarray, actions: np.ndarray, size: int) -> StepOutput:
+        """One control period of every copy not ``frozen`` (B,) bool, raw actions
+        (B, N, 6) float64. Observations are fresh arrays; the rest of the output is
+        overwritten by the next call."""
+        b = self.n_copies
+        n = self.scenario.n_agents
+        out = StepOutput(
+            obs=np.empty((b, n, size), self.obs_dtype),
+            term_obs=np.empty((b, n, size), self.obs_dtype),
+            **self._buffers,
+        )
+        if b >= PARALLEL_MIN_COPIES:
+            step_parallel(min(b, CHUNKS), frozen, actions, *self.batch, *self.setup, self.task, out)
+        else:
+            step_range(0, b, frozen, actions, *self.batch, *self.setup, self.task, out)
+        return out
+
+    def start(self, copies, obs: np.ndarray, given: bool = False) -> np.ndarray:
+        """New episodes in ``copies`` (their first observations into ``obs`` (B, N, size));
+        ``given``: their ``state.init`` rows hold validated initial states (streams past the
+        formation draw). Returns the failed flags (a formation could not be drawn)."""
+        idx = np.ascontiguousarray(copies, dtype=np.int64)
+        failed = np.zeros(len(idx), dtype=bool)
+        if len(idx):
+            start_range(idx, bool(given), self.spec, self.batch, self.setup, self.task, obs, failed)
+        return failed

@@ -1,0 +1,43 @@
+"""The command line of training, shared by ``ppc-marl train`` and ``baselines/train.py``
+(importing this module imports neither stable-baselines3 nor torch)."""
+
+from __future__ import annotations
+
+import argparse
+
+__all__ = ["ALGOS", "add_train_arguments"]
+
+ALGOS = ("ppo", "residual_ppo", "sac")
+
+
+def _timesteps(text: str) -> int:
+    v = int(text)
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text}")
+    return v
+
+
+def add_train_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """The training arguments on parser ``p``."""
+    p.add_argument("algo", choices=ALGOS)
+    p.add_argument("--scenario", default="default")
+    p.add_argument("--name", default=None, help="run name (folder under --runs)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--timesteps",
+        type=_timesteps,
+        default=None,
+        help="total agent-steps of the run (a resumed run continues up to it)",
+    )
+    p.add_argument("--runs", default="runs", help="folder of run folders")
+    p.add_argument("--configs", default="baselines/configs")
+    p.add_argument(
+        "--resume",
+        default=None,
+        help="a model.zip or checkpoint to continue (its run folder is appended to)",
+    )
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace an existing run folder of the same name"
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p

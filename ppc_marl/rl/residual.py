@@ -1,0 +1,53 @@
+"""Residual learning on top of PPC: ``a = clip(a_ppc(obs) + beta * clip(a_rl, -1, 1), -1, 1)``.
+
+The learned part is bounded by ``beta`` (a fraction of the actuator limits), so to the
+closed loop it is a bounded disturbance in the sense of the paper's theorem: PPC's
+envelope guarantee should survive it (``ppc-marl evaluate`` checks that it does).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvWrapper
+
+from ..policies import PPCPolicy
+
+__all__ = ["ResidualVecEnv", "residual_action"]
+
+
+def residual_action(a_ppc: np.ndarray, a_rl: np.ndarray, beta: float) -> np.ndarray:
+    """``clip(a_ppc + beta * clip(a_rl, -1, 1), -1, 1)``, elementwise (float32)."""
+    a = np.asarray(a_ppc, dtype=np.float64) + beta * np.clip(np.asarray(a_rl, np.float64), -1, 1)
+    return np.clip(a, -1.0, 1.0).astype(np.float32)
+
+
+class ResidualVecEnv(VecEnvWrapper):
+    """Wrap a :class:`SharedPolicyVecEnv`: the agent's action is PPC's plus a bounded residual.
+
+    Parameters
+    ----------
+    venv : SharedPolicyVecEnv (possibly inside VecMonitor)
+    beta : float in (0, 1]
+        Bound of the residual as a fraction of the actuator limits.
+    """
+
+    def __init__(self, venv, beta: float = 0.2):
+        if not 0 < float(beta) <= 1:
+            raise ValueError(f"beta must be in (0, 1], got {beta}")
+        super().__init__(venv)
+        self.beta = float(beta)
+        self.ppc = PPCPolicy(venv.unwrapped if hasattr(venv, "unwrapped") else venv)
+        self._obs = None
+
+    def reset(self):
+        self._obs = self.venv.reset()
+        return self._obs
+
+    def step_async(self, actions) -> None:
+        a_ppc, _ = self.ppc.predict(self._obs)
+        self.venv.step_async(residual_action(a_ppc, actions, self.beta))
+
+    def step_wait(self):
+        obs, rew, done, infos = self.venv.step_wait()
+        self._obs = obs
+        return obs, rew, done, infos

@@ -1,0 +1,72 @@
+"""The batched env as a stable-baselines3 ``VecEnv``: one entry per (copy, agent).
+
+``SharedPolicyVecEnv("default", n_copies=1024)`` is :class:`~ppc_marl.environments.batch.
+FormationBatchEnv` (see there for the layout of entries, autoreset, seeding, the
+per-step ``last_*`` arrays and the compiled step) plus the attribute plumbing SB3 calls
+(``get_attr``, ``set_attr``, ``env_method``, ``env_is_wrapped``). Importing it imports
+SB3 and torch (about 190 MB); the batched env alone does not.
+"""
+
+from __future__ import annotations
+
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+from ..environments.batch import FormationBatchEnv
+from ..scenario import Scenario
+
+__all__ = ["SharedPolicyVecEnv"]
+
+
+class SharedPolicyVecEnv(FormationBatchEnv, VecEnv):
+    """``n_copies`` teams of a scenario as one SB3 VecEnv with an entry per agent.
+
+    Parameters are those of :class:`~ppc_marl.environments.batch.FormationBatchEnv`.
+    """
+
+    def __init__(
+        self,
+        scenario: str | Scenario = "default",
+        n_copies: int = 1,
+        seed: int | None = None,
+        autoreset: bool = True,
+        **env_kwargs,
+    ):
+        FormationBatchEnv.__init__(self, scenario, n_copies, seed, autoreset, **env_kwargs)
+        VecEnv.__init__(self, self.num_envs, self.observation_space, self.action_space)
+
+    def get_images(self):
+        return [self.render()]
+
+    #: Attributes ``set_attr`` may change (for every entry at once: they share the env).
+    SETTABLE = ("max_cycles",)
+
+    # attribute plumbing SB3 expects; every entry shares the same scenario and options
+    def get_attr(self, attr_name, indices=None):
+        src = (
+            self if hasattr(type(self), attr_name) or attr_name in self.__dict__ else self.template
+        )
+        return [getattr(src, attr_name)] * len(self._indices(indices))
+
+    def set_attr(self, attr_name, value, indices=None) -> None:
+        if attr_name not in self.SETTABLE:
+            raise AttributeError(
+                f"{type(self).__name__} cannot set {attr_name!r} (its entries share one env); "
+                f"settable: {', '.join(self.SETTABLE)}"
+            )
+        if indices is not None and len(self._indices(indices)) != self.num_envs:
+            raise ValueError(f"{attr_name} is shared by every entry: set it with indices=None")
+        setattr(self, attr_name, value)
+
+    def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
+        fn = getattr(self.template, method_name)
+        return [fn(*method_args, **method_kwargs) for _ in self._indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class, indices=None):
+        return [False] * len(self._indices(indices))
+
+    def _indices(self, indices):
+        if indices is None:
+            return range(self.num_envs)
+        if isinstance(indices, int):
+            return [indices]
+        return indices

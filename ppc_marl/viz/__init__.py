@@ -1,0 +1,1 @@
+"""Figures and frames: the paper's plots, evaluation figures, rendered episodes (matplotlib)."""

@@ -1,0 +1,241 @@
+"""Figures of a rollout: the paper's Figs. 2-6 (errors against their envelopes, distances
+against the collision / connectivity bounds, control inputs). matplotlib, Agg backend."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+__all__ = [
+    "plot_distance_errors",
+    "plot_orientation_errors",
+    "plot_distances",
+    "plot_velocity_errors",
+    "plot_inputs",
+    "paper_figures",
+]
+
+_COMP_Q = (r"$\phi$", r"$\theta$", r"$\psi$")
+_COMP_V = ("$v_x$", "$v_y$", "$v_z$", r"$\omega_x$", r"$\omega_y$", r"$\omega_z$")
+
+
+def _edge_label(roll, k: int) -> str:
+    a, b = roll.scenario.edges[k]
+    return f"edge {k} ({a}-{b})"
+
+
+def _per_edge_figure(roll, draw, ylabel: str, title: str, ncol: int):
+    """One row per edge; ``draw(ax, k)`` plots edge ``k``."""
+    m = roll.scenario.n_edges
+    fig, axes = plt.subplots(m, 1, figsize=(7, 1.9 * m + 0.6), sharex=True, squeeze=False)
+    for k, a in enumerate(axes[:, 0]):
+        draw(a, k)
+        a.set_ylabel(ylabel)
+        a.set_title(_edge_label(roll, k), fontsize=9, loc="left")
+        a.grid(alpha=0.3)
+    axes[0, 0].legend(loc="upper right", fontsize=8, ncol=ncol)
+    axes[-1, 0].set_xlabel("t [s]")
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def plot_distance_errors(roll):
+    """Fig. 2: ``e_p,k(t)`` between ``-C_col rho_p`` and ``C_con rho_p`` [m^2]."""
+
+    def draw(a, k):
+        a.plot(roll.t, roll.e_p[:, k], color="C0", lw=1.4, label=r"$e^p_k$")
+        a.plot(roll.t, roll.upper_p[:, k], "r--", lw=1, label=r"$C_{con}\rho^p_k$")
+        a.plot(roll.t, roll.lower_p[:, k], "k--", lw=1, label=r"$-C_{col}\rho^p_k$")
+
+    return _per_edge_figure(roll, draw, r"[m$^2$]", "Distance errors and their envelopes", 3)
+
+
+def plot_orientation_errors(roll):
+    """Fig. 3: ``e^q_k,n(t)`` within ``+-rho_q,k`` [rad]."""
+
+    def draw(a, k):
+        for n in range(3):
+            a.plot(roll.t, roll.e_q[:, k, n], lw=1.3, label=_COMP_Q[n])
+        a.plot(roll.t, roll.rho_q[:, k], "k--", lw=1, label=r"$\pm\rho^q_k$")
+        a.plot(roll.t, -roll.rho_q[:, k], "k--", lw=1)
+
+    return _per_edge_figure(roll, draw, "[rad]", "Orientation errors and their envelopes", 4)
+
+
+def plot_distances(roll):
+    """Fig. 4: neighbour distances with ``d_col``, ``d_des`` and ``d_con`` [m]."""
+    scn = roll.scenario
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    for k in range(scn.n_edges):
+        ax.plot(roll.t, roll.distance[:, k], lw=1.5, label=_edge_label(roll, k))
+    same = np.allclose(scn.d_col, scn.d_col[0]) and np.allclose(scn.d_con, scn.d_con[0])
+    if same:
+        ax.axhline(scn.d_col[0], color="k", ls="--", lw=1, label=r"$d_{col}$")
+        ax.axhline(scn.d_con[0], color="r", ls="--", lw=1, label=r"$d_{con}$")
+    if np.allclose(scn.d_des, scn.d_des[0]):
+        ax.axhline(scn.d_des[0], color="g", ls=":", lw=1, label=r"$d_{des}$")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("distance [m]")
+    ax.set_title("Neighbour distances, collision and connectivity bounds")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, ncol=3, loc="best")
+    fig.tight_layout()
+    return fig
+
+
+def _agent_rows(n: int):
+    """A figure with one row per agent, linear components left and angular right."""
+    return plt.subplots(n, 2, figsize=(9, 1.8 * n + 0.6), sharex=True, squeeze=False)
+
+
+def _finish_agent_rows(fig, axes, title: str):
+    for i, row in enumerate(axes):
+        for a in row:
+            a.set_title(f"agent_{i}", fontsize=9, loc="left")
+            a.grid(alpha=0.3)
+            if i == 0:
+                a.legend(fontsize=7, ncol=3, loc="upper right")
+    axes[-1, 0].set_xlabel("t [s]")
+    axes[-1, 1].set_xlabel("t [s]")
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def plot_velocity_errors(roll):
+    """Fig. 5: ``e^v_i,m(t)`` within ``+-rho^v_i,m`` (linear [m/s] left, angular [rad/s] right)."""
+    fig, axes = _agent_rows(roll.scenario.n_agents)
+    for i, row in enumerate(axes):
+        for side, a in enumerate(row):
+            for c in range(3 * side, 3 * side + 3):
+                line = a.plot(roll.t, roll.e_v[:, i, c], lw=1.2, label=_COMP_V[c])[0]
+                a.plot(roll.t, roll.rho_v[:, i, c], "--", lw=0.8, color=line.get_color())
+                a.plot(roll.t, -roll.rho_v[:, i, c], "--", lw=0.8, color=line.get_color())
+    return _finish_agent_rows(fig, axes, r"Velocity errors within $\pm\rho^v$ (dashed)")
+
+
+def plot_inputs(roll):
+    """Fig. 6: control inputs ``u_i(t)``: forces [N] left, torques [N m] right."""
+    fig, axes = _agent_rows(roll.scenario.n_agents)
+    names = ("$f_x$", "$f_y$", "$f_z$", r"$\tau_x$", r"$\tau_y$", r"$\tau_z$")
+    for i, row in enumerate(axes):
+        for side, a in enumerate(row):
+            for c in range(3 * side, 3 * side + 3):
+                a.plot(roll.t, roll.u[:, i, c], lw=1.1, label=names[c])
+    return _finish_agent_rows(fig, axes, "Control inputs")
+
+
+def paper_figures(roll, out_dir) -> list[Path]:
+    """Write Figs. 2-6 of the paper for ``roll`` as PNG files into ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    made = []
+    for name, fn in (
+        ("fig2_distance_errors.png", plot_distance_errors),
+        ("fig3_orientation_errors.png", plot_orientation_errors),
+        ("fig4_distances.png", plot_distances),
+        ("fig5_velocity_errors.png", plot_velocity_errors),
+        ("fig6_inputs.png", plot_inputs),
+    ):
+        fig = fn(roll)
+        path = out / name
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        made.append(path)
+    return made
+
+
+def evaluation_figures(summary: dict, records: dict, map_rows: list, scenario, out_dir) -> list:
+    """Figures of ``ppc-marl evaluate``: each policy's normalized errors against their
+    envelopes (first seed), satisfaction bars and the guarantee map."""
+    out = Path(out_dir)
+    made = []
+    keys = list(records)
+    if keys:
+        fig, axes = plt.subplots(
+            len(keys), 2, figsize=(10, 2.2 * len(keys) + 0.6), squeeze=False, sharex=True
+        )
+        for r, key in enumerate(keys):
+            rec = records[key]
+            ax_p, ax_q = axes[r]
+            if rec is None or len(rec["t"]) == 0:
+                continue
+            for k in range(rec["xi_p"].shape[1]):
+                ax_p.plot(rec["t"], rec["xi_p"][:, k], lw=1.1, label=f"edge {k}")
+            ax_p.axhline(scenario.c_con[0], color="r", ls="--", lw=0.9)
+            ax_p.axhline(-scenario.c_col[0], color="k", ls="--", lw=0.9)
+            ax_p.set_ylabel(r"$\xi_p$")
+            ax_p.set_title(f"{key[1]} ({key[0]}): distance", fontsize=9, loc="left")
+            for k in range(rec["xi_q"].shape[1]):
+                ax_q.plot(rec["t"], np.abs(rec["xi_q"][:, k]).max(axis=1), lw=1.1)
+            ax_q.axhline(1.0, color="r", ls="--", lw=0.9)
+            ax_q.set_ylabel(r"max$_n |\xi_q|$")
+            ax_q.set_title("orientation", fontsize=9, loc="left")
+            for a in (ax_p, ax_q):
+                a.grid(alpha=0.3)
+        axes[0, 0].legend(fontsize=7, ncol=3)
+        axes[-1, 0].set_xlabel("t [s]")
+        axes[-1, 1].set_xlabel("t [s]")
+        fig.suptitle("Normalized errors against their envelopes (dashed), first seed")
+        fig.tight_layout()
+        made.append(out / "errors_vs_envelopes.png")
+        fig.savefig(made[-1], dpi=100)
+        plt.close(fig)
+    for scn_name, per in summary.items():
+        names = list(per)
+        fig, ax = plt.subplots(figsize=(1.4 * len(names) + 3, 3.4))
+        x = np.arange(len(names))
+        ax.bar(x - 0.2, [per[n]["envelopes_held"] for n in names], 0.4, label="every envelope held")
+        ax.bar(x + 0.2, [per[n]["final_in_band"] for n in names], 0.4, label="ends in the band")
+        ax.set_xticks(x, names, rotation=20, fontsize=8)
+        ax.set_ylim(0, 1.05)
+        ax.set_ylabel("fraction of episodes")
+        ax.set_title(f"{scn_name}: satisfaction")
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3, axis="y")
+        fig.tight_layout()
+        made.append(out / f"satisfaction_{scn_name}.png")
+        fig.savefig(made[-1], dpi=100)
+        plt.close(fig)
+    pols = list(dict.fromkeys(r["policy"] for r in map_rows))
+    if pols:
+        fig, axes = plt.subplots(1, len(pols), figsize=(3.4 * len(pols) + 1.2, 3.6), squeeze=False)
+        for ax, pol in zip(axes[0], pols, strict=True):
+            mine = [r for r in map_rows if r["policy"] == pol]
+            periods = sorted({r["control_period"] for r in mine})
+            scales = sorted({r["disturbance_scale"] for r in mine})
+            grid = np.array(
+                [
+                    [
+                        next(
+                            r["violation_rate"]
+                            for r in mine
+                            if r["control_period"] == t and r["disturbance_scale"] == s
+                        )
+                        for s in scales
+                    ]
+                    for t in periods
+                ]
+            )
+            im = ax.imshow(grid, vmin=0, vmax=1, cmap="RdYlGn_r", origin="lower", aspect="auto")
+            ax.set_xticks(range(len(scales)), [f"{s:g}" for s in scales])
+            ax.set_yticks(range(len(periods)), [f"{t * 1000:g}" for t in periods])
+            ax.set_xlabel("disturbance scale")
+            if ax is axes[0, 0]:
+                ax.set_ylabel("control period [ms]")
+            ax.set_title(pol, fontsize=9)
+            for i in range(len(periods)):
+                for j in range(len(scales)):
+                    ax.text(j, i, f"{grid[i, j]:.2f}", ha="center", va="center", fontsize=8)
+        fig.colorbar(im, ax=axes[0].tolist(), label="violation rate")
+        fig.suptitle("Guarantee map: fraction of episodes that left an envelope")
+        made.append(out / "guarantee_map.png")
+        fig.savefig(made[-1], dpi=100)
+        plt.close(fig)
+    return made
