@@ -61,7 +61,8 @@ class _ObsPolicy:
         self.scenario = base.scenario
         self.layout = base.layout
         self.agents = list(base.possible_agents)
-        self.scale = np.asarray(base.action_scale, dtype=float)
+        # actuator limits (inf: the action is the force itself, unscaled and unclipped)
+        self.scale = np.where(base.action_scale_is_limit, base.action_scale, np.inf).astype(float)
         self._n = len(self.agents)
         self._all_idx = np.arange(self._n, dtype=np.int64)
 
@@ -146,6 +147,7 @@ class ControllerPolicy(_ObsPolicy):
     def reset(self) -> None:
         """Forget the memory (it is also re-set at every observation with ``time == 0``)."""
         self._mem = np.full((0, self._width), np.nan)
+        self._rows_idx = None
         self._held[:] = 0.0
 
 

@@ -21,11 +21,11 @@ import yaml
 from stable_baselines3.common.vec_env import VecMonitor
 
 import ppc_marl
-import ppc_marl.evaluation as evaluation
-import ppc_marl.training as training
+import ppc_marl.evaluation.judge as evaluation
+import ppc_marl.rl.training as training
 from ppc_marl.cli import main as cli_main
-from ppc_marl.residual import ResidualVecEnv, residual_action
-from ppc_marl.vec_env import SharedPolicyVecEnv
+from ppc_marl.rl.residual import ResidualVecEnv, residual_action
+from ppc_marl.rl.vec_env import SharedPolicyVecEnv
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIGS = REPO / "baselines" / "configs"
@@ -66,10 +66,17 @@ def _light_torch():
 
 
 def _train(algo: str, runs: Path, name: str | None = None, **kw) -> Path:
-    return training.train(algo, "default", name=name or algo,
-                          total_timesteps=kw.pop("total_timesteps", BUDGET[algo]),
-                          runs_dir=runs, config_dir=str(CONFIGS), progress=False,
-                          overrides=OVERRIDES[algo], **kw)  # fmt: skip
+    return training.train(
+        algo,
+        "default",
+        name=name or algo,
+        total_timesteps=kw.pop("total_timesteps", BUDGET[algo]),
+        runs_dir=runs,
+        config_dir=str(CONFIGS),
+        progress=False,
+        overrides=OVERRIDES[algo],
+        **kw,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -111,14 +118,102 @@ def test_tiny_training_run_writes_model_config_and_monitor(runs, algo):
     assert model.num_timesteps == cfg["trained_timesteps"]
 
 
-def test_resume_continues_from_the_saved_model(runs, tmp_path):
+def test_resume_continues_up_to_the_total(runs, tmp_path):
     first = yaml.safe_load((runs["ppo"] / "config.yaml").read_text())["trained_timesteps"]
-    more = 256  # two rollouts of 128 agent-steps
-    run = _train("ppo", tmp_path, name="resumed", total_timesteps=more,
-                 resume=runs["ppo"] / "model.zip")  # fmt: skip
+    total = first + 256  # two more rollouts of 128 agent-steps
+    run = _train(
+        "ppo", tmp_path, name="resumed", total_timesteps=total, resume=runs["ppo"] / "model.zip"
+    )
     cfg = yaml.safe_load((run / "config.yaml").read_text())
-    assert cfg["trained_timesteps"] >= first + more
+    assert total <= cfg["trained_timesteps"] < total + 128
+    assert cfg["interrupted"] is False
     assert (run / "model.zip").is_file() and (run / "monitor.csv").is_file()
+
+
+def test_resume_into_its_own_folder_appends_to_the_monitor(tmp_path):
+    run = _train("ppo", tmp_path, name="grow")
+    before = (run / "monitor.csv").read_text().splitlines()
+    wall = yaml.safe_load((run / "config.yaml").read_text())["wall_seconds"]
+    first = yaml.safe_load((run / "config.yaml").read_text())["trained_timesteps"]
+    _train("ppo", tmp_path, name="grow", total_timesteps=first + 256, resume=run / "model.zip")
+    after = (run / "monitor.csv").read_text().splitlines()
+    assert after[: len(before)] == before and len(after) > len(before)
+    cfg = yaml.safe_load((run / "config.yaml").read_text())
+    assert cfg["trained_timesteps"] >= first + 256 and cfg["wall_seconds"] >= wall
+
+
+def test_an_existing_run_is_never_overwritten_silently(tmp_path):
+    run = _train("ppo", tmp_path, name="keep")
+    monitor = (run / "monitor.csv").read_bytes()
+    model = (run / "model.zip").read_bytes()
+    with pytest.raises(FileExistsError, match="keep"):
+        _train("ppo", tmp_path, name="keep")
+    with pytest.raises(FileNotFoundError, match="nope.zip"):
+        _train("ppo", tmp_path, name="keep", resume=tmp_path / "nope.zip")
+    with pytest.raises(ValueError, match="no_such_scenario"):
+        training.train(
+            "ppo",
+            "no_such_scenario",
+            name="keep",
+            runs_dir=tmp_path,
+            config_dir=str(CONFIGS),
+            progress=False,
+        )
+    assert (run / "monitor.csv").read_bytes() == monitor  # nothing was written
+    assert (run / "model.zip").read_bytes() == model
+    _train("ppo", tmp_path, name="keep", overwrite=True, seed=1)
+    assert yaml.safe_load((run / "config.yaml").read_text())["seed"] == 1
+
+
+def test_an_interrupted_run_saves_a_resumable_model(tmp_path, monkeypatch):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Interrupt(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.num_timesteps >= 128:
+                raise KeyboardInterrupt
+            return True
+
+    monkeypatch.setattr(training, "_progress_callback", lambda total: Interrupt())
+    run = training.train(
+        "ppo",
+        "default",
+        name="cut",
+        total_timesteps=1024,
+        runs_dir=tmp_path,
+        config_dir=str(CONFIGS),
+        progress=True,
+        overrides=OVERRIDES["ppo"],
+    )
+    cfg = yaml.safe_load((run / "config.yaml").read_text())
+    assert cfg["interrupted"] is True and 128 <= cfg["trained_timesteps"] < 1024
+    monkeypatch.undo()
+    _train("ppo", tmp_path, name="cut", total_timesteps=512, resume=run / "model.zip")
+    cfg = yaml.safe_load((run / "config.yaml").read_text())
+    assert cfg["interrupted"] is False and cfg["trained_timesteps"] >= 512
+
+
+def test_train_command_lines_share_one_parser(capsys):
+    import subprocess
+    import sys
+
+    from ppc_marl.rl.options import add_train_arguments
+
+    script = subprocess.run(
+        [sys.executable, str(REPO / "baselines" / "train.py"), "--help"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    import argparse
+
+    opts = [a.option_strings for a in add_train_arguments(argparse.ArgumentParser())._actions]
+    for flags in opts:
+        for flag in flags:
+            assert flag in script, flag
+    with pytest.raises(SystemExit):
+        cli_main(["train", "ppo", "--timesteps", "0"])
+    assert "--timesteps" in capsys.readouterr().err
 
 
 def test_unknown_algo_is_rejected():
@@ -153,8 +248,9 @@ def test_residual_action_is_bounded_by_beta():
         np.testing.assert_allclose(a[big], hand[big], atol=1e-6)
     # a zero residual is PPC's clipped action
     a_ppc = rng.uniform(-2, 2, (50, 6))
-    np.testing.assert_allclose(residual_action(a_ppc, np.zeros((50, 6)), 0.3),
-                               np.clip(a_ppc, -1, 1), atol=1e-7)  # fmt: skip
+    np.testing.assert_allclose(
+        residual_action(a_ppc, np.zeros((50, 6)), 0.3), np.clip(a_ppc, -1, 1), atol=1e-7
+    )
 
 
 @pytest.mark.parametrize("monitored", [False, True])
@@ -240,8 +336,9 @@ def test_evaluation_episodes_are_the_parallel_envs_seeded_episodes():
 
 @pytest.mark.parametrize("algo", ["ppo", "residual_ppo", "sac"])
 def test_evaluate_a_trained_model_folder(runs, algo):
-    rows, _ = evaluation.evaluate_policy(str(runs[algo]), "default", seeds=range(2),
-                                         max_cycles=CYCLES)  # fmt: skip
+    rows, _ = evaluation.evaluate_policy(
+        str(runs[algo]), "default", seeds=range(2), max_cycles=CYCLES
+    )
     assert len(rows) == 2
     for r in rows:
         assert set(r) == ROW_KEYS
@@ -268,9 +365,15 @@ def test_run_evaluation_writes_tables_map_and_figures(runs, tmp_path):
 
     out = tmp_path / "eval"
     model = str(runs["ppo"])
-    res = evaluation.run_evaluation(out=out, episodes=3, policies=["ppc", "zero", model],
-                                    periods=(0.02,), scales=(1.0,), map_episodes=2,
-                                    workers=1)  # fmt: skip
+    res = evaluation.run_evaluation(
+        out=out,
+        episodes=3,
+        policies=["ppc", "zero", model],
+        periods=(0.02,),
+        scales=(1.0,),
+        map_episodes=2,
+        workers=1,
+    )
     rows = _read_csv(out / "episodes.csv")
     assert len(rows) == 3 * 3
     assert ROW_KEYS <= set(rows[0])
@@ -298,8 +401,9 @@ def test_run_evaluation_writes_tables_map_and_figures(runs, tmp_path):
     assert float(next(r for r in grid if r["policy"] == "ppc")["violation_rate"]) == 0.0
     assert res["guarantee_map"] and len(res["guarantee_map"]) == 2
     pngs = sorted(out.glob("*.png"))
-    assert {"errors_vs_envelopes.png", "satisfaction_default.png",
-            "guarantee_map.png"} <= {p.name for p in pngs}  # fmt: skip
+    assert {"errors_vs_envelopes.png", "satisfaction_default.png", "guarantee_map.png"} <= {
+        p.name for p in pngs
+    }
     for p in pngs:
         img = plt.imread(p)
         assert img.ndim == 3 and img.shape[0] > 50 and img.shape[1] > 50
@@ -307,9 +411,26 @@ def test_run_evaluation_writes_tables_map_and_figures(runs, tmp_path):
 
 def test_cli_evaluate_returns_zero(tmp_path, capsys):
     out = tmp_path / "cli"
-    rc = cli_main(["evaluate", "--out", str(out), "--episodes", "2", "--policies", "ppc",
-                   "--periods", "0.02", "--scales", "1", "--map-episodes", "1",
-                   "--workers", "1", "--no-plots"])  # fmt: skip
+    rc = cli_main(
+        [
+            "evaluate",
+            "--out",
+            str(out),
+            "--episodes",
+            "2",
+            "--policies",
+            "ppc",
+            "--periods",
+            "0.02",
+            "--scales",
+            "1",
+            "--map-episodes",
+            "1",
+            "--workers",
+            "1",
+            "--no-plots",
+        ]
+    )
     assert rc == 0
     rows = _read_csv(out / "episodes.csv")
     assert [r["policy"] for r in rows] == ["ppc", "ppc"]

@@ -10,7 +10,8 @@ import pytest
 import ppc_marl
 from ppc_marl.checker import EnvCheckError, check_scenario
 from ppc_marl.cli import main as cli_main
-from ppc_marl.env import FormationParallelEnv
+from ppc_marl.core.records import X_P, X_V
+from ppc_marl.environments.parallel import FormationParallelEnv
 
 # check_env runs full episodes of max_cycles steps; the constructor's max_cycles (kept by
 # env.fresh_copy) shortens the long ones: paper_n4 has 10,000 periods, random_n100 has
@@ -39,10 +40,35 @@ def test_check_env_sees_through_the_aec_form():
 
 
 # ---------------------------------------------------------------------------- breaches
+# Each env below breaks one contract by post-processing what the public reset/step of a
+# correct env return (the observations are built in the compiled step, out of reach).
+class EditsObservations(FormationParallelEnv):
+    """Applies ``edit`` to every observation dict returned by reset and step."""
+
+    def edit(self, obs: dict) -> dict:
+        return obs
+
+    def reset(self, seed=None, options=None):
+        obs, infos = super().reset(seed=seed, options=options)
+        return self.edit(obs), infos
+
+    def step(self, actions):
+        obs, rew, term, trunc, infos = super().step(actions)
+        return self.edit(obs), rew, term, trunc, infos
+
+
 class NumpyFloatReward(FormationParallelEnv):
     def step(self, actions):
         obs, rew, term, trunc, infos = super().step(actions)
         return obs, {a: np.float64(r) for a, r in rew.items()}, term, trunc, infos
+
+
+class IntegerReward(FormationParallelEnv):
+    def step(self, actions):
+        obs, rew, term, trunc, infos = super().step(actions)
+        for a, info in infos.items():  # the terms still sum to it
+            info["reward_terms"]["band"] -= rew[a] - round(rew[a])
+        return obs, {a: round(r) for a, r in rew.items()}, term, trunc, infos
 
 
 class IntegerCost(FormationParallelEnv):
@@ -61,21 +87,31 @@ class TermsDoNotSum(FormationParallelEnv):
         return obs, rew, term, trunc, infos
 
 
+class InfiniteReward(FormationParallelEnv):
+    def step(self, actions):
+        obs, rew, term, trunc, infos = super().step(actions)
+        if self.cycles >= 3:  # the terms sum to it: only the finite check sees it
+            for info in infos.values():
+                info["reward_terms"]["distance"] = -np.inf
+            rew = dict.fromkeys(rew, -np.inf)
+        return obs, rew, term, trunc, infos
+
+
 def _leak(env, obs, what: slice):
     # chain 0-1-2-3: agent_2 is no neighbour of agent_0; agent_0's second slot is padding
     o = obs["agent_0"].copy()
-    o[env.layout.slot(1, "rel_p")] = env.sim.x[0, 2, what]
+    o[env.layout.slot(1, "rel_p")] = env.engine.state.x[0, 2, what]
     return {**obs, "agent_0": o}
 
 
-class LeaksNonNeighbourVelocity(FormationParallelEnv):
-    def _observe(self, **kwargs):
-        return _leak(self, super()._observe(**kwargs), slice(7, 10))
+class LeaksNonNeighbourVelocity(EditsObservations):
+    def edit(self, obs):
+        return _leak(self, obs, slice(X_V, X_V + 3))
 
 
-class LeaksNonNeighbourPosition(FormationParallelEnv):
-    def _observe(self, **kwargs):
-        return _leak(self, super()._observe(**kwargs), slice(0, 3))
+class LeaksNonNeighbourPosition(EditsObservations):
+    def edit(self, obs):
+        return _leak(self, obs, slice(X_P, X_P + 3))
 
 
 class IgnoresTheSeed(FormationParallelEnv):
@@ -85,28 +121,42 @@ class IgnoresTheSeed(FormationParallelEnv):
         return super().reset(seed=int(self._global.integers(1 << 31)), options=options)
 
 
-class NaNLater(FormationParallelEnv):
-    def _observe(self, **kwargs):
-        obs = super()._observe(**kwargs)
+class OneSeedForAll(FormationParallelEnv):
+    def reset(self, seed=None, options=None):
+        return super().reset(seed=None if seed is None else 0, options=options)
+
+
+class NaNLater(EditsObservations):
+    def edit(self, obs):
         if self.cycles >= 150:  # past PettingZoo's short API tests
             obs = {a: np.full_like(o, np.nan) for a, o in obs.items()}
         return obs
 
 
-class InfEarly(FormationParallelEnv):
-    def _observe(self, **kwargs):
-        obs = super()._observe(**kwargs)
+class InfEarly(EditsObservations):
+    def edit(self, obs):
         if self.cycles >= 2:  # inf is inside Box(-inf, inf): only the finite check sees it
-            obs = {a: np.where(np.arange(o.size) == 0, np.inf, o).astype(o.dtype)
-                   for a, o in obs.items()}  # fmt: skip
+            first = np.arange(obs["agent_0"].size) == 0
+            obs = {a: np.where(first, np.inf, o).astype(o.dtype) for a, o in obs.items()}
         return obs
 
 
-class NaNEarly(FormationParallelEnv):
-    def _observe(self, **kwargs):
-        obs = super()._observe(**kwargs)
+class NaNEarly(EditsObservations):
+    def edit(self, obs):
         if self.cycles >= 2:
             obs = {a: np.full_like(o, np.nan) for a, o in obs.items()}
+        return obs
+
+
+class Float64Observations(EditsObservations):
+    def edit(self, obs):
+        return {a: o.astype(np.float64) for a, o in obs.items()}
+
+
+class Float64Later(EditsObservations):
+    def edit(self, obs):
+        if self.cycles >= 150:  # past PettingZoo's tests: check_env's own space check
+            obs = {a: o.astype(np.float64) for a, o in obs.items()}
         return obs
 
 
@@ -118,15 +168,20 @@ class NumpyBoolTermination(FormationParallelEnv):
 
 BREACHES = [
     (NumpyFloatReward, r"check_env \[types\].*reward is float64"),
+    (IntegerReward, r"check_env \[types\].*reward is int"),
     (IntegerCost, r"check_env \[types\].*cost is int"),
     (TermsDoNotSum, r"check_env \[reward\].*terms sum to"),
+    (InfiniteReward, r"check_env \[finite\].*step 3.*reward"),
     (LeaksNonNeighbourVelocity, r"check_env \[locality\].*agent_0.*agent_2"),
     (LeaksNonNeighbourPosition, r"check_env \[locality\].*agent_0.*agent_2"),
     (IgnoresTheSeed, r"check_env \[seed\]"),
+    (OneSeedForAll, r"check_env \[seed\].*different seeds"),
     (NaNLater, r"check_env \[finite\].*step 150"),
     (InfEarly, r"check_env \[finite\].*step 2"),
-    # PettingZoo's parallel_api_test sees NaN first (outside the Box)
+    (Float64Later, r"check_env \[spaces\].*step 150.*float64"),
+    # PettingZoo's parallel_api_test sees NaN, and float64 in a float32 Box, first
     (NaNEarly, r"[Oo]bservation"),
+    (Float64Observations, r"[Oo]bservation"),
     # and PettingZoo's api_test a numpy bool
     (NumpyBoolTermination, r"terminated"),
 ]

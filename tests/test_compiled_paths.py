@@ -1,16 +1,22 @@
 """The compiled closed-loop paths against an independent numpy reference, and each other.
 
-1. ``ppc_marl.simulate(..., method="continuous" | "zoh")`` (the numba kernel
-   ``closed_loop.run_closed_loop``) against a closed loop written here in plain numpy from
-   the equations: the plant of ``eq:system`` (unit quaternion, body rates, Euler's
-   equations, the paper's sinusoidal disturbance plus held gust and constant bias), PPC in
-   the paper's **vector** form ``eq:vel_des`` / ``eq:u`` (dense ``Dbar``, ``Fbar_p``,
-   ``J^{-1}``), classical RK4. Nothing but scenario / graph data and the episode's draws
-   (initial state, team parameters, gust, ``rho_v(0)``, taken from a ``TeamSimulator``
-   reset exactly as ``simulate`` does it) comes from the package.
-2. The multi-core kernel (``run_closed_loop_parallel``) against the serial one, bitwise.
-3. The compiled per-copy reset (``TeamSimulator.reset_copies``, the vec env's path)
-   against a one-copy ``TeamSimulator.reset(default_rng(s))``, bitwise.
+1. ``ppc_marl.simulate(..., method="rk4" | "zoh")`` (the numba kernel
+   ``ppc_marl.sim.closed_loop.closed_loop``) against a closed loop written here in plain
+   numpy from the equations: the plant of ``eq:system`` (unit quaternion, body rates,
+   Euler's equations, the paper's sinusoidal disturbance plus held gust and constant
+   bias), PPC in the paper's **vector** form ``eq:vel_des`` / ``eq:u`` (dense ``Dbar``,
+   ``Fbar_p``, ``J^{-1}``), classical RK4. Nothing but scenario / graph data and the
+   episode's draws (initial state, team parameters, initial gust, taken from a
+   ``TeamSimulator`` reset exactly as ``simulate`` does it, and the package's
+   ``rho_v(0)``, checked against the paper's rule) comes from the package. The gust
+   noise the reference draws itself, from ``np.random.default_rng(seed)`` continued
+   after the episode's draws (the loop draws it from the copy's stream at every period
+   end).
+2. The multi-core kernel (``closed_loop_parallel``, batches of ``PARALLEL_MIN_COPIES`` or
+   more) against the same copies run one at a time (the serial kernel), bitwise.
+3. The compiled episode start of a batch (``TeamSimulator(scn, B).reset(seeds)``) against
+   one-copy starts, the ParallelEnv's ``reset(seed=s)`` and the batched env's copies,
+   bitwise.
 
 A note on the reference: inside an RK4 step the stage quaternions are not unit (norm
 ``1 + O(dt^2)``). Euler angles are read from them with the textbook ZYX formulas as they
@@ -28,9 +34,10 @@ import numpy as np
 import pytest
 
 import ppc_marl
-from ppc_marl import closed_loop as cl
-from ppc_marl.rng import seeded_states
-from ppc_marl.simulator import TeamSimulator
+from ppc_marl.core.records import Count
+from ppc_marl.core.rng import store_state
+from ppc_marl.rollout import simulator as simulator_module
+from ppc_marl.rollout.simulator import PARALLEL_MIN_COPIES, TeamSimulator
 
 TOL = 1e-10
 
@@ -178,7 +185,7 @@ class Reference:
     def run(self, x0, n_periods, method, noise=None):
         """RK4 at the scenario's dt; returns states and actions at every period start + end.
 
-        ``method``: "continuous" (controller at every RK4 stage) or "zoh" (controller at the
+        ``method``: "rk4" (controller at every RK4 stage) or "zoh" (controller at the
         period start, held through all stages of all K substeps). ``noise`` (P, N, 6): the
         gust's OU noise, one block per period (gust held within a period).
         """
@@ -195,7 +202,7 @@ class Reference:
                 t = tp + sub * dt
 
                 def f(xx, tt, u_hold=u_hold):
-                    u = self.control(xx, tt) if method == "continuous" else u_hold
+                    u = self.control(xx, tt) if method == "rk4" else u_hold
                     return self.rhs(xx, u, tt)
 
                 k1 = f(x, t)
@@ -214,33 +221,64 @@ class Reference:
 
 
 def episode(scn, seed):
-    """The draws ``simulate(scn, seed=seed)`` makes: a one-copy reset, then the gust noise."""
-    rng = np.random.default_rng(seed)
+    """The draws ``simulate(scn, seed=seed)`` makes at the start: a one-copy reset."""
     sim = TeamSimulator(scn, 1)
-    sim.reset(rng)
-    return sim, rng
+    sim.reset([seed])
+    return sim
+
+
+#: How far into a seed's stream the search for an episode's end looks (raw 64-bit draws).
+SEARCH = 1 << 20
+
+
+def rng_after_episode(seed, sim):
+    """``np.random.default_rng(seed)`` continued after the draws of ``sim``'s episode start
+    (formation, plant, initial gust), by numpy alone: the number of raw draws they took is
+    where the copy's stream (``sim.batch.state.stream[0]``) next outputs in the seed's raw
+    sequence (the stream must be the seed's: an episode draws only from it)."""
+    probe = np.random.default_rng()
+    store_state(probe, sim.batch.state.stream[0])
+    nxt = probe.bit_generator.random_raw(4)
+    raw = np.random.default_rng(seed).bit_generator.random_raw(SEARCH + 4)
+    hit = np.flatnonzero(
+        (raw[:-3] == nxt[0]) & (raw[1:-2] == nxt[1]) & (raw[2:-1] == nxt[2]) & (raw[3:] == nxt[3])
+    )
+    assert len(hit) == 1, "the episode's stream is not default_rng(seed)'s"
+    assert hit[0] > 0  # the episode drew something
+    rng = np.random.default_rng(seed)
+    rng.bit_generator.advance(int(hit[0]))
+    return rng
 
 
 def compare(scn, seed, duration, method, gusts=False):
     """Run the package and the reference; return (rollout, ref states, ref actions, ref)."""
-    sim, rng = episode(scn, seed)
+    sim = episode(scn, seed)
     n_periods = max(1, int(round(duration / scn.control_period)))
     noise = None
     if gusts:
-        assert sim.gust_on
-        noise = rng.standard_normal((n_periods, 1, scn.n_agents, 6))[:, 0]
+        assert scn.gust_sigma[1] > 0 and np.any(sim.gust != 0)
+        # the loop draws one (N, 6) block per period, at its end, after the episode's draws
+        rng = rng_after_episode(seed, sim)
+        noise = np.stack([rng.standard_normal((scn.n_agents, 6)) for _ in range(n_periods)])
     else:
         assert not np.any(sim.gust)
-    ref = Reference(scn, sim.team.params[0], sim.gust[0], sim.rho_v0[0], sim.team.gust_sigma[0])
-    # rho_v(0) = gain |v(0) - v_des(0)| + offset (paper Sec. 5), from the reference's v_des
+    plant = sim.plant[0].copy()
+    gust = sim.gust[0].copy()
     x0 = sim.x[0].copy()
+    sim.advance(0, "ppc")  # no period: only PPC's memory rho_v(0) at the initial state
+    rho_v0 = sim.memory("ppc")[0].copy()
+    np.testing.assert_array_equal(sim.x[0], x0)
+    # plant rows (PLANT): mass, inertia (3), A, omega_c, a1, a2, bias (6), gust sigma
+    ref = Reference(scn, plant, gust, rho_v0, plant[:, 14])
+    # rho_v(0) = gain |v(0) - v_des(0)| + offset (paper Sec. 5), from the reference's v_des
     vd0 = ref.vdes(x0[:, 0:3], euler_zyx(x0[:, 3:7]), 0.0)
     vel0 = np.concatenate([x0[:, 7:10], x0[:, 10:13]], axis=1)
     np.testing.assert_allclose(
-        sim.rho_v0[0], scn.rho_v0_gain * np.abs(vel0 - vd0) + scn.rho_v0_offset, rtol=1e-12
+        rho_v0, scn.rho_v0_gain * np.abs(vel0 - vd0) + scn.rho_v0_offset, rtol=1e-12
     )
     rx, ru = ref.run(x0, n_periods, method, noise)
     roll = ppc_marl.simulate(scn, controller="ppc", seed=seed, duration=duration, method=method)
+    np.testing.assert_array_equal(roll.plant, plant)  # the same episode
     return roll, rx, ru, ref
 
 
@@ -271,44 +309,46 @@ def nogust(name, **kw):
 # ---------------------------------------------------------------------- 1: vs the reference
 def test_reference_plant_is_the_packages_rhs_at_a_random_state():
     """Sanity of the two plants side by side, before any closed loop (one evaluation)."""
-    from ppc_marl.dynamics import rhs_team
+    from ppc_marl.core.dynamics import rhs_at_time
 
     scn = ppc_marl.load_scenario("default")
-    sim, _ = episode(scn, 3)
+    sim = episode(scn, 3)
+    assert np.any(sim.gust != 0)
     rng = np.random.default_rng(7)
     x = sim.x[0].copy()
     x[:, 7:13] = rng.normal(0.0, 1.0, (scn.n_agents, 6))
     u = rng.normal(0.0, 5.0, (scn.n_agents, 6))
     out = np.zeros_like(x)
-    rhs_team(x, u, 0.37, sim.team.params[0], sim.gust[0], scn.gravity, out)
-    ref = Reference(scn, sim.team.params[0], sim.gust[0], sim.rho_v0[0])
+    rhs_at_time(x, u, 0.37, sim.plant[0], sim.gust[0], scn.gravity, out)
+    ref = Reference(scn, sim.plant[0], sim.gust[0], np.ones((scn.n_agents, 6)))
     np.testing.assert_allclose(out, ref.rhs(x, u, 0.37), rtol=0, atol=1e-13)
 
 
-def test_paper_n4_continuous_equals_reference():
+def test_paper_n4_rk4_equals_reference():
     """The paper's scenario, its violent first 50 ms (500 RK4 steps at dt = 1e-4)."""
     scn = ppc_marl.load_scenario("paper_n4")
     assert scn.dt == 1e-4 and scn.gust_sigma[1] == 0
-    roll, rx, ru, ref = compare(scn, 0, 0.05, "continuous")
+    roll, rx, ru, ref = compare(scn, 0, 0.05, "rk4")
     assert roll.stats["physics_steps"] == 500
     assert np.max(np.abs(ru)) > 10  # the near-collision start pushes hard
     assert_same_trajectory(roll, rx, ru, ref)
 
 
-@pytest.mark.parametrize("method", ["continuous", "zoh"])
+@pytest.mark.parametrize("method", ["rk4", "zoh"])
 def test_default_without_gust_equals_reference(method):
     scn = nogust("default")
     roll, rx, ru, ref = compare(scn, 4, 1.0, method)
     assert roll.stats["physics_steps"] == 200
-    expected_evals = 50 * 4 if method == "continuous" else 50
+    # every evaluation of the law is counted: each of rk4's four stages, zoh's one a period
+    expected_evals = 200 * 4 if method == "rk4" else 50
     assert roll.stats["controller_evaluations"] == expected_evals
     assert np.any(ref.par[:, 8:14] != 0) and np.any(ref.par[:, 4] != 0)  # bias, sinusoid on
     assert_same_trajectory(roll, rx, ru, ref)
 
 
-@pytest.mark.parametrize("method", ["continuous", "zoh"])
+@pytest.mark.parametrize("method", ["rk4", "zoh"])
 def test_default_with_active_saturation_equals_reference(method):
-    """Actuator limits low enough to clip (every stage in continuous, per period in zoh)."""
+    """Actuator limits low enough to clip (every stage in rk4, per period in zoh)."""
     scn = nogust("default", force_max=20.0, torque_max=10.0)
     roll, rx, ru, ref = compare(scn, 4, 1.0, method)
     assert roll.stats["saturated_components"] > 0
@@ -316,61 +356,92 @@ def test_default_with_active_saturation_equals_reference(method):
     assert_same_trajectory(roll, rx, ru, ref)
 
 
-def test_default_continuous_and_zoh_really_differ():
+def test_default_rk4_and_zoh_really_differ():
     """The two reference modes are not the same loop (else the zoh check proves little)."""
     scn = nogust("default")
-    a = compare(scn, 4, 0.2, "continuous")[1]
+    a = compare(scn, 4, 0.2, "rk4")[1]
     b = compare(scn, 4, 0.2, "zoh")[1]
     assert np.max(np.abs(a[..., 7:10] - b[..., 7:10])) > 1e-4
 
 
-def test_random_tree_continuous_equals_reference():
+def test_random_tree_rk4_equals_reference():
     scn = ppc_marl.random_tree_scenario(7, seed=2, gust_sigma=0.0, gust_clip=0.0)
     assert scn.graph.max_degree >= 2  # a real tree, not a chain
-    roll, rx, ru, ref = compare(scn, 1, 0.5, "continuous")
+    roll, rx, ru, ref = compare(scn, 1, 0.5, "rk4")
     assert_same_trajectory(roll, rx, ru, ref)
 
 
-@pytest.mark.parametrize("method", ["continuous", "zoh"])
+@pytest.mark.parametrize("method", ["rk4", "zoh"])
 def test_default_with_gusts_equals_reference(method):
-    """Gusts on: held per period, advanced by the exact OU step with simulate's noise."""
+    """Gusts on: held per period, advanced by the exact OU step with the noise the
+    reference draws from the seed's generator after the episode's draws."""
     scn = ppc_marl.load_scenario("default")
     roll, rx, ru, ref = compare(scn, 5, 0.3, method, gusts=True)
     assert_same_trajectory(roll, rx, ru, ref)
+    # the gust really moved (else the noise would not have been checked)
+    assert np.max(np.abs(ref.gust - episode(scn, 5).gust[0])) > 1e-3
 
 
 # ---------------------------------------------------------------------- 2: parallel == serial
+def _spy(monkeypatch, calls):
+    """Record which kernel ``TeamSimulator.advance`` calls (and call it)."""
+    for name in ("closed_loop", "closed_loop_parallel"):
+        kern = getattr(simulator_module, name)
+
+        def spy(*args, _kern=kern, _name=name):
+            calls.append(_name)
+            return _kern(*args)
+
+        monkeypatch.setattr(simulator_module, name, spy)
+
+
+def _run(sim, seeds, n_periods):
+    sim.reset(seeds)
+    assert np.any(sim.gust != 0)
+    rec = sim.advance(n_periods, "ppc", "zoh", record_every=5)
+    return dict(
+        x=sim.x,
+        counts=sim.counts,
+        min_mp=sim.min_mp,
+        min_mq=sim.min_mq,
+        min_mv=sim.min_mv,
+        min_d2=sim.min_d2,
+        max_d2=sim.max_d2,
+        gust=sim.gust,
+        stream=sim.batch.state.stream,
+        rho_v0=sim.memory("ppc"),
+        t=sim.t,
+        rec_x=rec.x,
+        rec_u=rec.u,
+        rec_t=rec.t,
+    )
+
+
 def test_parallel_kernel_equals_serial_bitwise(monkeypatch):
     scn = ppc_marl.load_scenario("default")
+    assert PARALLEL_MIN_COPIES == 16
     batch, n_periods = 20, 25
-    out = {}
-    for label, threshold in (("serial", 10**9), ("parallel", 2)):
-        monkeypatch.setattr(cl, "PARALLEL_MIN_BATCH", threshold)
-        expected = cl.run_closed_loop if label == "serial" else cl.run_closed_loop_parallel
-        assert cl.closed_loop_kernel(batch) is expected
-        rng = np.random.default_rng(99)
-        sim = TeamSimulator(scn, batch)
-        sim.reset(rng)
-        assert sim.gust_on and np.any(sim.gust != 0)
-        noise = sim.draw_noise(rng, n_periods)
-        rec_x, rec_u = sim.advance(n_periods, noise, "ppc", "zoh", record_every=5)
-        out[label] = dict(
-            x=sim.x, stats=sim.stats, min_mp=sim.min_mp, min_mq=sim.min_mq, min_mv=sim.min_mv,
-            min_d2=sim.min_d2, max_d2=sim.max_d2, gust=sim.gust, rec_x=rec_x, rec_u=rec_u,
-        )  # fmt: skip
-    monkeypatch.undo()
-    assert cl.PARALLEL_MIN_BATCH == 16
-    s, p = out["serial"], out["parallel"]
-    assert s["rec_x"].shape == (n_periods // 5 + 1, batch, scn.n_agents, 13)
-    assert np.all(np.isfinite(s["rec_x"]))
-    assert np.all(s["stats"][:, cl.STAT_STEPS] == n_periods * scn.substeps)
+    seeds = [99 + 3 * b for b in range(batch)]
+    calls = []
+    _spy(monkeypatch, calls)
+    par = _run(TeamSimulator(scn, batch), seeds, n_periods)
+    assert calls == ["closed_loop_parallel"]
+    one = [_run(TeamSimulator(scn, 1), [s], n_periods) for s in seeds]
+    assert calls[1:] == ["closed_loop"] * batch
+    assert par["rec_x"].shape == (n_periods // 5 + 1, batch, scn.n_agents, 13)
+    assert np.all(np.isfinite(par["rec_x"]))
+    assert np.all(par["counts"][:, Count.STEPS] == n_periods * scn.substeps)
     # the copies differ from each other (so a copy mix-up would show)
-    assert np.min(np.abs(np.diff(s["x"][:, :, 0:3], axis=0)).max(axis=(1, 2))) > 1e-3
-    for key in s:
-        np.testing.assert_array_equal(p[key], s[key], err_msg=key)
+    assert np.min(np.abs(np.diff(par["x"][:, :, 0:3], axis=0)).max(axis=(1, 2))) > 1e-3
+    for key in par:
+        if key.startswith("rec_"):  # (R, B, ...)
+            ser = np.stack([o[key][:, 0] for o in one], axis=1)
+        else:
+            ser = np.stack([o[key][0] for o in one])
+        np.testing.assert_array_equal(par[key], ser, err_msg=key)
 
 
-# ---------------------------------------------------------------------- 3: reset_copies
+# ---------------------------------------------------------------------- 3: episode starts
 @pytest.mark.parametrize(
     "scn",
     [
@@ -380,41 +451,57 @@ def test_parallel_kernel_equals_serial_bitwise(monkeypatch):
     ],
     ids=["default", "random_tree_n7", "paper_n4_explicit_formation"],
 )
-def test_reset_copies_equals_one_copy_reset(scn):
-    """The compiled episode start (formation drawn, or given by the scenario) against the
-    one-copy ``reset`` with a NumPy generator of the same seed."""
+def test_batch_episode_start_equals_one_copy_and_env_resets(scn):
+    """The compiled episode start of a batch (formation drawn, or given by the scenario)
+    against one-copy starts of the same seeds, the ParallelEnv's ``reset(seed=s)`` and
+    the batched env's copies seeded with ``seed_copies``."""
     seeds = [0, 1, 17, 12345]
     sim = TeamSimulator(scn, len(seeds))
-    sim.reset(np.random.default_rng(2024))  # allocate, then overwrite every copy
-    sim.reset_copies(range(len(seeds)), seeded_states(seeds))
+    sim.reset([2024 + b for b in range(len(seeds))])  # an episode first, then overwritten
+    sim.reset(seeds)
+    env = ppc_marl.parallel_env(scn)
+    venv = ppc_marl.FormationBatchEnv(scn, n_copies=len(seeds))
+    venv.seed_copies(seeds)
+    venv.reset()
     for b, s in enumerate(seeds):
         one = TeamSimulator(scn, 1)
-        one.reset(np.random.default_rng(s))
+        one.reset([s])
         np.testing.assert_array_equal(sim.x[b], one.x[0])
-        np.testing.assert_array_equal(sim.team.params[b], one.team.params[0])
-        np.testing.assert_array_equal(sim.team.gust_sigma[b], one.team.gust_sigma[0])
+        np.testing.assert_array_equal(sim.plant[b], one.plant[0])
         np.testing.assert_array_equal(sim.gust[b], one.gust[0])
-        np.testing.assert_array_equal(sim.rho_v0[b], one.rho_v0[0])
-        for a, c in zip(
-            (sim.initial_states[b].p, sim.initial_states[b].q, sim.initial_states[b].v,
-             sim.initial_states[b].omega),
-            (one.initial_states[0].p, one.initial_states[0].q, one.initial_states[0].v,
-             one.initial_states[0].omega),
-            strict=True,
-        ):  # fmt: skip
-            np.testing.assert_array_equal(a, c)
-    assert np.all(sim.periods == 0)
+        np.testing.assert_array_equal(sim.batch.state.stream[b], one.batch.state.stream[0])
+        np.testing.assert_array_equal(sim.batch.state.init[b], one.batch.state.init[0])
+        mine, theirs = sim.initial_states[b], one.initial_states[0]
+        for field in ("p", "q", "v", "omega"):
+            np.testing.assert_array_equal(getattr(mine, field), getattr(theirs, field))
+        env.reset(seed=s)
+        eng = env.engine
+        np.testing.assert_array_equal(eng.state.x[0], one.x[0])
+        np.testing.assert_array_equal(eng.plant[0], one.plant[0])
+        np.testing.assert_array_equal(eng.state.gust[0], one.gust[0])
+        np.testing.assert_array_equal(eng.state.init[0], one.batch.state.init[0])
+        np.testing.assert_array_equal(eng.state.stream[0], one.batch.state.stream[0])
+        np.testing.assert_array_equal(venv.engine.state.x[b], one.x[0])
+        np.testing.assert_array_equal(venv.engine.plant[b], one.plant[0])
+        np.testing.assert_array_equal(venv.engine.state.gust[b], one.gust[0])
+        np.testing.assert_array_equal(venv.engine.state.stream[b], one.batch.state.stream[0])
+    assert np.all(sim.t == 0) and np.all(sim.batch.state.periods == 0)
+    assert np.all(venv.engine.t == 0) and env.engine.t[0] == 0
+    # the copies are distinct episodes (a copy mix-up would show)
+    assert len({sim.plant[b].tobytes() for b in range(len(seeds))}) == len(seeds)
+    env.close()
+    venv.close()
 
 
 def test_vec_env_reset_equals_one_copy_reset():
-    """The vec env's reset: copy b seeded with s + b starts as reset(default_rng(s + b))."""
+    """The vec env's reset: copy b seeded with s + b starts as a one-copy start of s + b."""
     venv = ppc_marl.SharedPolicyVecEnv("default", n_copies=3, seed=40)
     venv.reset()
     for b in range(3):
         one = TeamSimulator(venv.scenario, 1)
-        one.reset(np.random.default_rng(40 + b))
-        np.testing.assert_array_equal(venv.sim.x[b], one.x[0])
-        np.testing.assert_array_equal(venv.sim.team.params[b], one.team.params[0])
-        np.testing.assert_array_equal(venv.sim.gust[b], one.gust[0])
-        np.testing.assert_array_equal(venv.sim.rho_v0[b], one.rho_v0[0])
+        one.reset([40 + b])
+        eng = venv.engine
+        np.testing.assert_array_equal(eng.state.x[b], one.x[0])
+        np.testing.assert_array_equal(eng.plant[b], one.plant[0])
+        np.testing.assert_array_equal(eng.state.gust[b], one.gust[0])
     venv.close()

@@ -4,6 +4,12 @@ The references are built from scratch in numpy from the paper (Sec. 4.1-4.3):
 the vector form ``eq:vel_des``, the error derivative ``eq:e_stack_deriv`` (checked by
 finite differences), the velocity law ``eq:u_i``; and from the gradient module's
 documented formula. Nothing here compares the package with numbers it produced before.
+
+The package's laws are per-agent kernels on a :class:`~ppc_marl.core.records.LocalView`
+without a Python entry point. They are reached here in two ways: the team as a whole
+through the Python-callable ``team_eval`` and ``ppc.desired_velocities`` (fed the same
+states as the references), and one agent's law on a hand-made view through the small
+njit shims below (a kernel may call them; Python may not).
 """
 
 from __future__ import annotations
@@ -13,34 +19,28 @@ import math
 
 import numpy as np
 import pytest
+from numba import njit
 
 import ppc_marl
+from ppc_marl.controllers import CONTROLLERS, controller, names
 from ppc_marl.controllers import gradient as grad_mod
 from ppc_marl.controllers import ppc as ppc_mod
-from ppc_marl.controllers.gradient import (
-    GRADIENT_DEFAULTS,
-    gradient_agent_law,
-    gradient_team,
-    pack_gains,
-)
-from ppc_marl.controllers.ppc import (
-    make_scratch,
-    pack_agents,
-    pack_edges,
-    ppc_desired_velocity,
-    ppc_team,
-    ppc_velocity_law,
-    saturate,
-    team_desired_velocity,
-    team_errors,
-)
-from ppc_marl.dynamics import pack_state
-from ppc_marl.envelopes import BOUNDARY_HOLD
-from ppc_marl.graph import incidence_matrix
-from ppc_marl.kinematics import jq, jq_inv
-from ppc_marl.simulator import TeamSimulator
+from ppc_marl.controllers import zero as zero_mod
+from ppc_marl.controllers.base import act_rows
+from ppc_marl.core.dynamics import pack_state
+from ppc_marl.core.envelopes import BOUNDARY_HOLD
+from ppc_marl.core.formation import edge_errors as pkg_edge_errors
+from ppc_marl.core.kinematics import jq, jq_inv
+from ppc_marl.core.records import EDGE_ERR, NX, OWN, SLOT, LocalView
+from ppc_marl.rollout.simulator import TeamSimulator
+from ppc_marl.scenario.graph import incidence_matrix
+from ppc_marl.scenario.packing import pack_setup
+from ppc_marl.sim.closed_loop import saturate, team_eval
+from ppc_marl.sim.laws import law_act, law_init, law_margin
+from ppc_marl.sim.work import new_work
 
 N_AGENTS = 7
+ACT, INIT, MARGIN = 1, 0, 2  # team_eval's ``what``
 
 
 # ---------------------------------------------------------------------- references
@@ -134,12 +134,137 @@ def stacked(vdes_n6: np.ndarray) -> np.ndarray:
     return np.concatenate([vdes_n6[:, :3].ravel(), vdes_n6[:, 3:].ravel()])
 
 
+def unstacked(vbar: np.ndarray, n: int) -> np.ndarray:
+    """Paper layout (6N,) -> package layout (N, 6)."""
+    return np.concatenate([vbar[: 3 * n].reshape(n, 3), vbar[3 * n :].reshape(n, 3)], axis=1)
+
+
 def xi_inside(scn, p, q, t, margin=0.05) -> bool:
     mats = paper_matrices(scn, p, q, t)
     m = scn.n_edges
     xp, xq = mats["xi"][:m], mats["xi"][m:]
     ok_p = np.all(xp > -(1 - margin) * scn.c_col) and np.all(xp < (1 - margin) * scn.c_con)
     return bool(ok_p and np.all(np.abs(xq) < 1 - margin))
+
+
+def u_hand(v, vdes, rho_v, gamma):
+    """``u = -gamma rho_v^-1 r_v(xi) eps_v(xi)``, ``xi = (v - v_des) / rho_v`` (eq:u_i)."""
+    xi = (v - vdes) / rho_v
+    return -gamma / rho_v * 2.0 / (1.0 - xi**2) * np.log((1.0 + xi) / (1.0 - xi))
+
+
+def rho_v_paper(scn, rho_v0, t):
+    """``rho_v(t) = (rho_v0 - rho_v_inf) exp(-l_v t) + rho_v_inf`` (N, 6)."""
+    rho_inf = np.concatenate(
+        [np.repeat(scn.rho_v_inf[:, None], 3, 1), np.repeat(scn.rho_omega_inf[:, None], 3, 1)], 1
+    )
+    return (rho_v0 - rho_inf) * np.exp(-scn.l_v[:, None] * t) + rho_inf
+
+
+# ---------------------------------------------------------------------- the package's team
+class Team:
+    """The package's compiled team of ``scn`` through its Python-callable entry points."""
+
+    def __init__(self, scn):
+        self.scn = scn
+        self.n = scn.n_agents
+        self.setup = pack_setup(scn)
+        self.w = new_work(scn.n_agents, scn.n_edges, max(scn.graph.max_degree, 1))
+
+    def x(self, p, q, v, w) -> np.ndarray:
+        return np.ascontiguousarray(pack_state(p, q, v, w)[0])
+
+    def vdes(self, x, t) -> np.ndarray:
+        """``ppc.desired_velocities`` on a stack of states (R, N, NX) at times (R,)."""
+        x = np.ascontiguousarray(np.reshape(x, (-1, self.n, NX)), dtype=float)
+        t = np.ascontiguousarray(np.broadcast_to(np.asarray(t, dtype=float), (x.shape[0],)))
+        out = np.full((x.shape[0], self.n, 6), np.nan)
+        ppc_mod.desired_velocities(x, t, self.setup, self.w, out)
+        return out
+
+    def init(self, params, x, t=0.0, width=ppc_mod.MEM_WIDTH) -> np.ndarray:
+        mem = np.full((self.n, width), np.nan)
+        team_eval(INIT, x, float(t), params, mem, self.setup, self.w, np.zeros((self.n, 6)))
+        return mem
+
+    def act(self, params, x, t, mem):
+        """Unsaturated actions (N, 6) and the holds (distance, orientation, own)."""
+        out = np.full((self.n, 6), np.nan)
+        team_eval(ACT, x, float(t), params, mem, self.setup, self.w, out)
+        return out, self.w.held[0].copy()
+
+    def margins(self, params, x, t, mem) -> np.ndarray:
+        out = np.full((self.n, 6), np.nan)
+        team_eval(MARGIN, x, float(t), params, mem, self.setup, self.w, out)
+        return out[:, 0].copy()
+
+    def errors(self, x, t=0.0) -> np.ndarray:
+        """The package's edge errors and envelopes (M, EDGE_ERR.width)."""
+        err = np.full((self.scn.n_edges, EDGE_ERR.width), np.nan)
+        _edge_errors(x, float(t), self.setup.topo, self.setup.design, self.w.euler, err)
+        return err
+
+
+# njit shims: internal kernels called from a kernel (never from Python)
+@njit
+def _edge_errors(x, t, topo, design, euler, err):
+    pkg_edge_errors(x, t, topo, design, euler, err)
+
+
+@njit
+def _ppc_desired_velocity(ns, view):
+    return ppc_mod.desired_velocity(ns, view)
+
+
+@njit
+def _law_act(ns, view, t, params, i, mem, u, held):
+    law_act(ns, view, t, params, i, mem, u, held)
+
+
+@njit
+def _law_init(ns, view, t, params, i, mem):
+    law_init(ns, view, t, params, i, mem)
+
+
+@njit
+def _law_margin(ns, view, t, params, i, mem):
+    return law_margin(ns, view, t, params, i, mem)
+
+
+def make_view(slots=(), vel=(0.0,) * 6, euler=(0.0, 0.0, 0.0), k=3):
+    """A :class:`LocalView` by hand: ``slots`` are dicts with ``rel`` and ``eq`` (3,) and
+    optionally ``d2``, ``e_p`` (default ``|rel|^2 - d2``), ``c_col``, ``c_con``,
+    ``rho_p``, ``rho_q``; unused rows are filled with garbage (the law must not read them)."""
+    sl = np.full((k, SLOT.width), 99.0)
+    for s, d in enumerate(slots):
+        rel = np.asarray(d["rel"], dtype=float)
+        d2 = d.get("d2", 4.0)
+        sl[s, SLOT.slice("rel_p")] = rel
+        sl[s, SLOT.slice("e_q")] = d["eq"]
+        sl[s, SLOT.slice("e_p")] = d.get("e_p", float(rel @ rel) - d2)
+        sl[s, SLOT.slice("d2")] = d2
+        for name, default in (("c_col", 3.0), ("c_con", 5.0), ("rho_p", 1.0), ("rho_q", 1.0)):
+            sl[s, SLOT.slice(name)] = d.get(name, default)
+    own = np.zeros(OWN.width)
+    own[OWN.slice("vel")] = vel
+    own[OWN.slice("euler")] = euler
+    return len(slots), LocalView(sl, own)
+
+
+def ppc_params(gamma, rho_inf=(0.0,) * 6, l_v=1.0, gain=2.0, offset=1.0):
+    """PPC's parameters of one agent by hand (``ppc.AGENT`` columns)."""
+    agent = np.zeros((1, ppc_mod.AGENT.width))
+    agent[0, ppc_mod.AGENT.slice("gamma")] = gamma
+    agent[0, ppc_mod.AGENT.slice("l_v")] = l_v
+    agent[0, ppc_mod.AGENT.slice("rho_inf")] = rho_inf
+    return ppc_mod.Params(agent, float(gain), float(offset))
+
+
+def agent_act(params, ns, view, t, mem):
+    u = np.full(6, np.nan)
+    held = np.zeros(3)
+    _law_act(ns, view, float(t), params, 0, np.asarray(mem, dtype=float), u, held)
+    return u, held
 
 
 # ---------------------------------------------------------------------- fixtures
@@ -176,6 +301,11 @@ def scn():
 
 
 @pytest.fixture(scope="module")
+def team(scn):
+    return Team(scn)
+
+
+@pytest.fixture(scope="module")
 def state(scn):
     """A valid t=0 state (inside every envelope) with random velocities."""
     rng = np.random.default_rng(123)
@@ -207,6 +337,18 @@ def test_incidence_matrix_matches_hand_construction(scn):
     np.testing.assert_allclose(tilde, (p[scn.edges[:, 0]] - p[scn.edges[:, 1]]).ravel())
 
 
+def test_topology_signs_are_the_incidence_matrix(scn, team):
+    # the view's signs D_ik come from Setup.topo: (neighbour, edge, sign) per incidence
+    topo = team.setup.topo
+    D = incidence_by_hand(scn.n_agents, np.asarray(scn.edges))
+    for i in range(scn.n_agents):
+        rows = topo.inc[topo.ptr[i] : topo.ptr[i + 1]]
+        assert sorted(rows[:, 0].tolist()) == sorted(scn.graph.neighbours(i))
+        for j, k, sgn in rows:
+            assert D[i, k] == sgn
+            assert set(scn.edges[k]) == {i, j}
+
+
 @pytest.mark.parametrize("phi, theta", [(0.0, 0.0), (0.4, -0.7), (-2.5, 1.3), (3.0, -1.5)])
 def test_jq_inverse_closed_form(phi, theta):
     np.testing.assert_allclose(
@@ -219,89 +361,90 @@ def test_jq_inverse_closed_form(phi, theta):
 
 
 # ---------------------------------------------------------------------- 2. vector form
-def test_team_errors_match_paper_definition(scn, state):
+@pytest.mark.parametrize("t", [0.0, 0.7])
+def test_team_errors_match_paper_definition(scn, team, state, t):
     p, q, v, w = state
-    x = pack_state(p, q, v, w)[0]
-    n, m = scn.n_agents, scn.n_edges
-    euler = np.zeros((n, 3))
-    e_p = np.zeros(m)
-    e_q = np.zeros((m, 3))
-    team_errors(x, np.ascontiguousarray(scn.edges), pack_edges(scn), euler, e_p, e_q)
+    err = team.errors(team.x(p, q, v, w), t)
     ref_p, ref_q = edge_errors(scn, p, q)
-    np.testing.assert_allclose(e_p, ref_p, rtol=1e-12, atol=1e-12)
+    e_q = err[:, EDGE_ERR.slice("e_q")]
+    np.testing.assert_allclose(err[:, EDGE_ERR.start("e_p")], ref_p, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(e_q, ref_q, rtol=0, atol=1e-12)
     assert np.all(e_q > -np.pi) and np.all(e_q <= np.pi)
+    rho_p, rho_q = envelopes(scn, t)
+    np.testing.assert_allclose(err[:, EDGE_ERR.start("rho_p")], rho_p, rtol=1e-14)
+    np.testing.assert_allclose(err[:, EDGE_ERR.start("rho_q")], rho_q, rtol=1e-14)
 
 
 @pytest.mark.parametrize("t", [0.0, 0.35, 1.1])
-def test_desired_velocity_matches_paper_vector_form(scn, state, t):
+def test_desired_velocity_matches_paper_vector_form(scn, team, state, t):
     p, q, v, w = state
     assert xi_inside(scn, p, q, t)
-    sim = TeamSimulator(scn)
-    x = pack_state(p, q, v, w)
-    vdes = sim.ppc_desired_velocity(x, t)
+    vdes = team.vdes(team.x(p, q, v, w), t)
     assert vdes.shape == (1, scn.n_agents, 6)
     ref = paper_vdes(scn, p, q, t)
     assert np.max(np.abs(ref)) > 0.1  # a non-trivial comparison
     np.testing.assert_allclose(stacked(vdes[0]), ref, rtol=1e-10, atol=1e-10)
 
 
-def test_team_desired_velocity_kernel_matches_paper_and_counts_nothing(scn, state):
+def test_desired_velocity_keeps_the_factor_two(scn, team, state):
+    # F_p = 2 (p_l - p_m) (eq:vel_des): without the 2 the position part halves
     p, q, v, w = state
-    t = 0.6
-    x = pack_state(p, q, v, w)[0]
-    g = scn.graph
-    ptr, nbr, edg, sgn = g.csr
-    out = np.zeros((scn.n_agents, 6))
-    counters = np.zeros(3)
-    team_desired_velocity(
-        x,
-        t,
-        np.ascontiguousarray(scn.edges),
-        pack_edges(scn),
-        ptr,
-        nbr,
-        edg,
-        sgn,
-        make_scratch(scn.n_agents, scn.n_edges, g.max_degree),
-        out,
-        counters,
-    )
-    np.testing.assert_allclose(stacked(out), paper_vdes(scn, p, q, t), rtol=1e-10, atol=1e-10)
-    np.testing.assert_array_equal(counters, 0.0)  # nothing held inside the envelopes
+    mats = paper_matrices(scn, p, q, 0.2)
+    g = mats["r"] * mats["eps"] / mats["rho"]
+    half = mats["Fbar"].copy()
+    half[: scn.n_edges] *= 0.5
+    without_two = -mats["Jinv"] @ mats["Dbar"] @ half.T @ g
+    got = stacked(team.vdes(team.x(p, q, v, w), 0.2)[0])
+    n3 = 3 * scn.n_agents
+    np.testing.assert_allclose(got[:n3], 2.0 * without_two[:n3], rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(got[n3:], without_two[n3:], rtol=1e-10, atol=1e-10)
 
 
-def test_batched_desired_velocity_is_per_copy(scn, state):
+def test_team_law_holds_nothing_inside_the_envelopes(scn, team, state):
+    p, q, v, w = state
+    x = team.x(p, q, v, w)
+    params = ppc_mod.pack(scn)
+    u, held = team.act(params, x, 0.6, np.full((scn.n_agents, 6), 50.0))
+    assert np.all(np.isfinite(u)) and np.max(np.abs(u)) > 0.0
+    np.testing.assert_array_equal(held, 0.0)  # nothing held inside the envelopes
+
+
+def test_batched_desired_velocity_is_per_copy(scn, team, state):
     p, q, v, w = state
     rng = np.random.default_rng(7)
     p2 = p + rng.normal(0, 0.02, p.shape)
     q2 = q + rng.normal(0, 0.02, q.shape)
     x = pack_state(np.stack([p, p2]), np.stack([q, q2]), np.stack([v, v]), np.stack([w, w]))
-    vdes = TeamSimulator(scn, batch=2).ppc_desired_velocity(x, 0.2)
+    # each row at its own time
+    vdes = team.vdes(x, np.array([0.2, 0.9]))
     np.testing.assert_allclose(stacked(vdes[0]), paper_vdes(scn, p, q, 0.2), atol=1e-10)
-    np.testing.assert_allclose(stacked(vdes[1]), paper_vdes(scn, p2, q2, 0.2), atol=1e-10)
+    np.testing.assert_allclose(stacked(vdes[1]), paper_vdes(scn, p2, q2, 0.9), atol=1e-10)
+
+
+def test_desired_velocity_ignores_velocities(scn, team, state):
+    # Step I reads positions and attitudes only (eq:vel_i_des)
+    p, q, v, w = state
+    a = team.vdes(team.x(p, q, v, w), 0.3)
+    b = team.vdes(team.x(p, q, v + 3.0, -w), 0.3)
+    np.testing.assert_array_equal(a, b)
 
 
 # ---------------------------------------------------------------------- 3. e_dot identity
-def _package_errors(scn, p, q, v, w):
-    x = pack_state(p, q, v, w)[0]
-    euler = np.zeros((scn.n_agents, 3))
-    e_p = np.zeros(scn.n_edges)
-    e_q = np.zeros((scn.n_edges, 3))
-    team_errors(x, np.ascontiguousarray(scn.edges), pack_edges(scn), euler, e_p, e_q)
-    return np.concatenate([e_p, e_q.ravel()])
+def _package_errors(team, p, q, v, w):
+    err = team.errors(team.x(p, q, v, w))
+    return np.concatenate([err[:, EDGE_ERR.start("e_p")], err[:, EDGE_ERR.slice("e_q")].ravel()])
 
 
-def _fd_error_rate(scn, p, q, lin, ang, dt=1e-6):
+def _fd_error_rate(scn, team, p, q, lin, ang, dt=1e-6):
     """Central difference of the package's errors along p + v dt, q + J_q(q) omega dt."""
     qdot = np.stack([jq_paper(q[i, 0], q[i, 1]) @ ang[i] for i in range(scn.n_agents)])
     zero = np.zeros_like(p)
-    e_plus = _package_errors(scn, p + lin * dt, q + qdot * dt, zero, zero)
-    e_minus = _package_errors(scn, p - lin * dt, q - qdot * dt, zero, zero)
+    e_plus = _package_errors(team, p + lin * dt, q + qdot * dt, zero, zero)
+    e_minus = _package_errors(team, p - lin * dt, q - qdot * dt, zero, zero)
     return (e_plus - e_minus) / (2 * dt)
 
 
-def test_error_derivative_identity_random_velocity(scn, state):
+def test_error_derivative_identity_random_velocity(scn, team, state):
     """``e_dot = Fbar_p Dbar^T underline J underline v`` (eq:e_stack_deriv)."""
     p, q, _, _ = state
     rng = np.random.default_rng(11)
@@ -310,19 +453,19 @@ def test_error_derivative_identity_random_velocity(scn, state):
     mats = paper_matrices(scn, p, q, 0.0)
     vbar = np.concatenate([lin.ravel(), ang.ravel()])
     formula = mats["Fbar"] @ mats["Dbar"].T @ mats["J"] @ vbar
-    fd = _fd_error_rate(scn, p, q, lin, ang)
+    fd = _fd_error_rate(scn, team, p, q, lin, ang)
     np.testing.assert_allclose(fd, formula, rtol=1e-6, atol=1e-6 * np.abs(formula).max())
 
 
 @pytest.mark.parametrize("t", [0.0, 0.5])
-def test_desired_velocity_is_a_descent_direction(scn, state, t):
+def test_desired_velocity_is_a_descent_direction(scn, team, state, t):
     """Along v = v_des the errors move as ``-Fbar Dbar^T Dbar Fbar^T r rho^-1 eps``, so
     ``e_dot . (r rho^-1 eps) = -|Dbar Fbar^T r rho^-1 eps|^2 < 0`` (needs e_q = q_l - q_m - q_des).
     """
     p, q, v, w = state
-    vdes = TeamSimulator(scn).ppc_desired_velocity(pack_state(p, q, v, w), t)[0]
+    vdes = team.vdes(team.x(p, q, v, w), t)[0]
     lin, ang = vdes[:, :3], vdes[:, 3:]
-    fd = _fd_error_rate(scn, p, q, lin, ang)
+    fd = _fd_error_rate(scn, team, p, q, lin, ang)
     mats = paper_matrices(scn, p, q, t)
     g = mats["r"] * mats["eps"] / mats["rho"]
     expected = -mats["Fbar"] @ mats["Dbar"].T @ mats["Dbar"] @ mats["Fbar"].T @ g
@@ -336,21 +479,17 @@ def test_desired_velocity_is_a_descent_direction(scn, state, t):
     assert np.dot(mats["eps"], mats["r"] / mats["rho"] * fd) < 0
 
 
-# ---------------------------------------------------------------------- 4. u_i, saturation
-def _u_hand(v, vdes, rho_v, gamma):
-    xi = (v - vdes) / rho_v
-    return -gamma / rho_v * 2.0 / (1.0 - xi**2) * np.log((1.0 + xi) / (1.0 - xi))
-
-
+# ---------------------------------------------------------------------- 4. u_i, holds
 def test_velocity_law_hand_values():
     v = np.array([0.3, -1.2, 0.05, 2.0, -0.4, 0.9])
     vdes = np.array([0.1, -0.9, 0.5, 1.0, 0.4, 0.9])
     rho_v = np.array([0.5, 0.4, 1.0, 1.5, 0.9, 0.2])
     gamma = 3.5
-    u = np.zeros(6)
-    held = ppc_velocity_law(v, vdes, rho_v, gamma, u)
-    assert held == 0
-    np.testing.assert_allclose(u, _u_hand(v, vdes, rho_v, gamma), rtol=1e-13, atol=1e-15)
+    # no neighbour: v_des = 0, so the own velocity is the velocity error v - v_des
+    ns, view = make_view(vel=v - vdes)
+    u, held = agent_act(ppc_params(gamma), ns, view, 0.0, rho_v)  # rho_v(0) = memory
+    np.testing.assert_array_equal(held, 0.0)
+    np.testing.assert_allclose(u, u_hand(v, vdes, rho_v, gamma), rtol=1e-13, atol=1e-15)
     # first component by hand: xi = 0.4, u = -3.5/0.5 * 2/0.84 * ln(1.4/0.6)
     assert u[0] == pytest.approx(-7.0 * 2.0 / 0.84 * math.log(1.4 / 0.6), rel=1e-13)
     assert u[5] == 0.0  # no velocity error, no input
@@ -359,48 +498,72 @@ def test_velocity_law_hand_values():
     assert np.all(np.sign(u[err != 0]) == -np.sign(err[err != 0]))
 
 
+def test_velocity_law_uses_the_decaying_envelope():
+    # rho_v(t) = (rho_v0 - rho_inf) exp(-l_v t) + rho_inf per component
+    e_v = np.array([0.2, -0.1, 0.05, 0.3, -0.25, 0.1])
+    rho0 = np.array([2.0, 1.5, 1.0, 3.0, 2.5, 2.0])
+    rho_inf = np.array([0.5, 0.5, 0.5, 0.8, 0.8, 0.8])
+    t, l_v = 0.7, 1.3
+    ns, view = make_view(vel=e_v)
+    params = ppc_params(2.5, rho_inf=rho_inf, l_v=l_v)
+    u, held = agent_act(params, ns, view, t, rho0)
+    rho_v = (rho0 - rho_inf) * np.exp(-l_v * t) + rho_inf
+    np.testing.assert_array_equal(held, 0.0)
+    np.testing.assert_allclose(u, u_hand(e_v, 0.0, rho_v, 2.5), rtol=1e-13)
+    # the own margin is the velocity level's: min_c 1 - |e_v| / rho_v
+    m = _law_margin(ns, view, t, params, 0, rho0)
+    assert m == pytest.approx(np.min(1.0 - np.abs(e_v) / rho_v), rel=1e-13)
+
+
 def test_velocity_law_is_finite_at_and_beyond_the_bound():
     rho_v = np.array([0.5, 0.5, 1.0, 1.0, 2.0, 2.0])
-    vdes = np.zeros(6)
-    # at +bound, at -bound, beyond, far beyond, NaN, inf
+    # at +bound, at -bound, beyond, far beyond, NaN, inf (v_des = 0: no neighbour)
     v = np.array([0.5, -0.5, 1.5, -40.0, np.nan, np.inf])
-    u = np.zeros(6)
-    held = ppc_velocity_law(v, vdes, rho_v, 2.0, u)
-    assert held == 6
+    ns, view = make_view(vel=v)
+    u, held = agent_act(ppc_params(2.0), ns, view, 0.0, rho_v)
+    np.testing.assert_array_equal(held, [0, 0, 6])
     assert np.all(np.isfinite(u))
     # held at xi = +-(1 - 2 BOUNDARY_HOLD): a large, correctly signed, finite push back
     xi_h = 1.0 - 2.0 * BOUNDARY_HOLD
     big = 2.0 * 2.0 / (1.0 - xi_h**2) * math.log((1.0 + xi_h) / (1.0 - xi_h))
     np.testing.assert_allclose(u[[0, 1, 2, 3, 5]], [-big / 0.5, big / 0.5, -big, big, -big / 2])
     assert u[4] == 0.0  # NaN held at the middle of (-1, 1)
-    # NaN desired velocity too
-    u2 = np.zeros(6)
-    held = ppc_velocity_law(np.zeros(6), np.full(6, np.nan), np.ones(6), 1.0, u2)
-    assert held == 6 and np.all(np.isfinite(u2))
 
 
-def _one_slot(rel, eq, d2=4.0, c_col=3.0, c_con=5.0, rho_p=1.0, rho_q=1.0):
-    out = np.zeros(6)
-    held = ppc_desired_velocity(
-        1,
-        np.array([rel], dtype=float),
-        np.array([eq], dtype=float),
-        np.array([np.dot(rel, rel) - d2]),
-        np.array([c_col]),
-        np.array([c_con]),
-        np.array([rho_p]),
-        np.array([rho_q]),
-        0.2,
-        -0.3,
-        out,
+def test_law_is_finite_on_a_non_finite_view():
+    # NaN/inf relative positions, NaN orientation errors, NaN attitude and velocity:
+    # every error is held (counted), the action stays finite
+    slots = (
+        dict(rel=(np.nan, 0.0, 0.0), eq=(np.nan, 0.1, -0.2)),
+        dict(rel=(np.inf, 1.0, 0.0), eq=(0.0, np.inf, np.nan)),
     )
-    return held, out
+    ns, view = make_view(slots, vel=(np.nan,) * 6, euler=(np.nan, np.nan, 0.0))
+    u, held = agent_act(ppc_params(2.0), ns, view, 0.3, np.ones(6))
+    assert np.all(np.isfinite(u)), u
+    np.testing.assert_array_equal(held, [2, 3, 6])
+    # rho_v(0) from such a view (own velocity finite) is finite, and so is the law with it
+    ns, view = make_view(slots, vel=(0.3, -0.2, 0.1, 0.0, 0.5, -0.4), euler=(np.nan, 0.0, 0.0))
+    mem = np.full(6, np.nan)
+    _law_init(ns, view, 0.0, ppc_params(2.0), 0, mem)
+    assert np.all(np.isfinite(mem)) and np.all(mem >= 1.0)  # gain |e_v| + offset
+    u, held = agent_act(ppc_params(2.0), ns, view, 0.0, mem)
+    assert np.all(np.isfinite(u)), u
+    np.testing.assert_array_equal(held, [2, 3, 0])
+
+
+def _one_slot(rel, eq, d2=4.0, c_col=3.0, c_con=5.0, rho_p=1.0, rho_q=1.0, e_p=None):
+    slot = dict(rel=rel, eq=eq, d2=d2, c_col=c_col, c_con=c_con, rho_p=rho_p, rho_q=rho_q)
+    if e_p is not None:
+        slot["e_p"] = e_p
+    ns, view = make_view([slot], euler=(0.2, -0.3, 1.1))
+    held_p, held_q, *vdes = _ppc_desired_velocity(ns, view)
+    return (held_p, held_q), np.array(vdes)
 
 
 def test_desired_velocity_one_neighbour_hand_value():
     # rel = (2, 1, 0): e_p = 5 - 4 = 1, rho_p = 0.5 -> xi = 2, C_col = 3, C_con = 5
     # r = 8 / (5 * 3) = 8/15, eps = ln((1 + 2/3) / (1 - 2/5)) = ln(25/9)
-    # pdot = -2 r eps / rho_p * rel
+    # pdot = -2 r eps / rho_p * rel (the factor 2 of F_p)
     rel = np.array([2.0, 1.0, 0.0])
     eq = np.array([0.2, -0.1, 0.5])
     held, out = _one_slot(rel, eq, rho_p=0.5, rho_q=0.8)
@@ -410,6 +573,18 @@ def test_desired_velocity_one_neighbour_hand_value():
     xq = eq / 0.8
     b = 2.0 / (1.0 - xq**2) * np.log((1 + xq) / (1 - xq)) / 0.8
     np.testing.assert_allclose(out[3:], -jq_inv_closed(0.2, -0.3) @ b, rtol=1e-13)
+
+
+def test_desired_velocity_reads_only_used_slots_and_sums_them():
+    a = dict(rel=(2.0, 1.0, 0.0), eq=(0.2, -0.1, 0.5), rho_p=0.5, rho_q=0.8)
+    b = dict(rel=(-0.5, 1.8, 0.4), eq=(-0.3, 0.05, 0.1), d2=3.0, c_col=2.0, c_con=4.0)
+    one_a = np.array(_ppc_desired_velocity(*make_view([a], euler=(0.2, -0.3, 1.1)))[2:])
+    one_b = np.array(_ppc_desired_velocity(*make_view([b], euler=(0.2, -0.3, 1.1)))[2:])
+    both = np.array(_ppc_desired_velocity(*make_view([a, b], euler=(0.2, -0.3, 1.1)))[2:])
+    np.testing.assert_allclose(both, one_a + one_b, rtol=1e-13, atol=1e-14)
+    # the yaw does not enter J_q^{-1}
+    other_yaw = _ppc_desired_velocity(*make_view([a, b], euler=(0.2, -0.3, -2.0)))[2:]
+    np.testing.assert_array_equal(both, other_yaw)
 
 
 @pytest.mark.parametrize(
@@ -447,7 +622,7 @@ def test_desired_velocity_finite_with_nan_relative_position():
     assert np.all(np.isfinite(out)), f"v_des = {out} for a NaN distance error"
 
 
-def test_ppc_team_counts_held_errors_and_stays_finite(scn, state):
+def test_ppc_team_counts_held_errors_and_stays_finite(scn, team, state):
     p, q, v, w = state
     p = p.copy()
     t0, h0 = scn.edges[0]
@@ -459,16 +634,29 @@ def test_ppc_team_counts_held_errors_and_stays_finite(scn, state):
     p[sub] += shift * direction
     v_bad = v.copy()
     v_bad[0, 0] = np.nan
-    x = pack_state(p, q, v_bad, w)[0]
-    arrays = _ppc_arrays(scn)
-    u = np.zeros((scn.n_agents, 6))
-    counters = np.zeros(3)
-    rho_v0 = np.full((scn.n_agents, 6), 50.0)
-    ppc_team(x, 0.0, *arrays, rho_v0, _scratch(scn), np.zeros_like(u), u, counters)
-    assert counters[0] == 2  # the one distance error beyond its bound, seen from both ends
-    assert counters[1] == 0
-    assert counters[2] >= 1  # the NaN velocity component
+    x = team.x(p, q, v_bad, w)
+    u, held = team.act(ppc_mod.pack(scn), x, 0.0, np.full((scn.n_agents, 6), 50.0))
+    assert held[0] == 2  # the one distance error beyond its bound, seen from both ends
+    assert held[1] == 0
+    assert held[2] >= 1  # the NaN velocity component
     assert np.all(np.isfinite(u))
+
+
+@pytest.mark.parametrize("bad", [[0], [5], [0, 1, 2, 3, 4, 5]])
+def test_own_margin_of_a_nan_velocity_is_no_margin(scn, team, state, bad):
+    """A NaN velocity error has no margin (``-inf``), like a NaN edge error
+    (``envelopes.edge_margins``) and as ``closed_loop._own_margins`` maps a NaN margin;
+    it must not read as a healthy envelope."""
+    p, q, v, w = state
+    params = ppc_mod.pack(scn)
+    x = team.x(p, q, v, w)
+    mem = team.init(params, x)
+    assert np.all(team.margins(params, x, 0.2, mem) > 0)
+    vel = np.concatenate([v, w], axis=1)
+    vel[3, bad] = np.nan
+    m = team.margins(params, team.x(p, q, vel[:, :3], vel[:, 3:]), 0.2, mem)
+    assert np.all(m[np.arange(scn.n_agents) != 3] > 0)
+    assert m[3] == -np.inf, f"own margin {m[3]} with NaN velocity components {bad}"
 
 
 def test_saturate_hand_values():
@@ -484,7 +672,7 @@ def test_saturate_hand_values():
     assert u_inf[0, 0] == 1e9
 
 
-# ---------------------------------------------------------------------- helpers for ppc_team
+# ---------------------------------------------------------------------- helpers
 def _subtree(scn, root, parent):
     """Agents on ``root``'s side of the tree edge (parent, root)."""
     seen = {root, parent}
@@ -499,92 +687,116 @@ def _subtree(scn, root, parent):
     return sorted(seen)
 
 
-def _ppc_arrays(scn):
-    ptr, nbr, edg, sgn = scn.graph.csr
-    return (
-        np.ascontiguousarray(scn.edges),
-        pack_edges(scn),
-        ptr,
-        nbr,
-        edg,
-        sgn,
-        pack_agents(scn),
-    )
+def _ppc_u(scn, team, x, t, rho_v0):
+    u, held = team.act(ppc_mod.pack(scn), x, t, np.ascontiguousarray(rho_v0, dtype=float))
+    return u, team.vdes(x, t)[0], held
 
 
-def _scratch(scn):
-    return make_scratch(scn.n_agents, scn.n_edges, scn.graph.max_degree)
-
-
-def _ppc_u(scn, x, t, rho_v0):
-    u = np.zeros((scn.n_agents, 6))
-    vdes = np.zeros((scn.n_agents, 6))
-    counters = np.zeros(3)
-    ppc_team(x, t, *_ppc_arrays(scn), rho_v0, _scratch(scn), vdes, u, counters)
-    return u, vdes, counters
-
-
-def test_ppc_team_matches_paper_cascade(scn, state):
+def test_ppc_team_matches_paper_cascade(scn, team, state):
     """u = -Gamma rho_v^-1 r_v eps_v (eq:u) with v_des from the vector form (eq:vel_des)."""
     p, q, v, w = state
     t = 0.4
-    ref_vdes = paper_vdes(scn, p, q, t)
-    n = scn.n_agents
-    vdes_n6 = np.concatenate([ref_vdes[: 3 * n].reshape(n, 3), ref_vdes[3 * n :].reshape(n, 3)], 1)
+    vdes_n6 = unstacked(paper_vdes(scn, p, q, t), scn.n_agents)
     vel = np.concatenate([v, w], axis=1)
     rho_v0 = 2.0 * np.abs(vel - vdes_n6) + 3.0
-    rho_inf = np.concatenate(
-        [np.repeat(scn.rho_v_inf[:, None], 3, 1), np.repeat(scn.rho_omega_inf[:, None], 3, 1)], 1
-    )
-    rho_v = (rho_v0 - rho_inf) * np.exp(-scn.l_v[:, None] * t) + rho_inf
+    rho_v = rho_v_paper(scn, rho_v0, t)
     assert np.all(np.abs(vel - vdes_n6) / rho_v < 0.95)
-    u_ref = _u_hand(vel, vdes_n6, rho_v, scn.gamma[:, None])
-    u, vdes, counters = _ppc_u(scn, pack_state(p, q, v, w)[0], t, rho_v0)
+    u_ref = u_hand(vel, vdes_n6, rho_v, scn.gamma[:, None])
+    u, vdes, held = _ppc_u(scn, team, team.x(p, q, v, w), t, rho_v0)
     np.testing.assert_allclose(vdes, vdes_n6, rtol=1e-10, atol=1e-10)
     np.testing.assert_allclose(u, u_ref, rtol=1e-9, atol=1e-9)
-    np.testing.assert_array_equal(counters, 0.0)
+    np.testing.assert_array_equal(held, 0.0)
+    # the own margins (team_eval what=2): min_c 1 - |e_v| / rho_v per agent
+    m = team.margins(ppc_mod.pack(scn), team.x(p, q, v, w), t, rho_v0)
+    ref_m = np.min(1.0 - np.abs(vel - vdes_n6) / rho_v, axis=1)
+    np.testing.assert_allclose(m, ref_m, rtol=1e-9, atol=1e-9)
 
 
-def test_rho_v0_rule_bounds_initial_velocity_error(scn, state):
+def test_rho_v0_rule_bounds_initial_velocity_error(scn, team, state):
     p, q, v, w = state
-    x = pack_state(p, q, v, w)
-    sim = TeamSimulator(scn)
-    rho_v0 = sim.ppc_rho_v0(x, 0.0)[0]
-    ref = paper_vdes(scn, p, q, 0.0)
-    n = scn.n_agents
-    e_v = np.concatenate([v - ref[: 3 * n].reshape(n, 3), w - ref[3 * n :].reshape(n, 3)], 1)
+    rho_v0 = team.init(ppc_mod.pack(scn), team.x(p, q, v, w), 0.0)
+    e_v = np.concatenate([v, w], axis=1) - unstacked(paper_vdes(scn, p, q, 0.0), scn.n_agents)
     np.testing.assert_allclose(
         rho_v0, scn.rho_v0_gain * np.abs(e_v) + scn.rho_v0_offset, rtol=1e-10, atol=1e-10
     )
     assert np.all(rho_v0 > np.abs(e_v))
+    # so at t = 0 every agent starts strictly inside its velocity envelope
+    m = team.margins(ppc_mod.pack(scn), team.x(p, q, v, w), 0.0, rho_v0)
+    assert np.all(m > 0)
+
+
+def test_pack_values_and_rejections(scn):
+    params = ppc_mod.pack(scn)
+    a = params.agent
+    assert a.shape == (scn.n_agents, ppc_mod.AGENT.width)
+    np.testing.assert_array_equal(a[:, ppc_mod.AGENT.start("gamma")], scn.gamma)
+    np.testing.assert_array_equal(a[:, ppc_mod.AGENT.start("l_v")], scn.l_v)
+    rho_inf = a[:, ppc_mod.AGENT.slice("rho_inf")]
+    np.testing.assert_array_equal(rho_inf[:, :3], np.repeat(scn.rho_v_inf[:, None], 3, 1))
+    np.testing.assert_array_equal(rho_inf[:, 3:], np.repeat(scn.rho_omega_inf[:, None], 3, 1))
+    assert (params.rho_v0_gain, params.rho_v0_offset) == (scn.rho_v0_gain, scn.rho_v0_offset)
+    with pytest.raises(TypeError, match="k_p"):
+        ppc_mod.pack(scn, k_p=1.0)
+    with pytest.raises(TypeError, match="gain"):
+        zero_mod.pack(scn, gain=1.0)
 
 
 # ---------------------------------------------------------------------- 5. model-freeness
-FORBIDDEN = ("mass", "inertia", "par", "gust", "disturb", "bias", "grav", "noise", "team_p")
+FORBIDDEN = ("mass", "inertia", "plant", "gust", "disturb", "bias", "grav", "noise", "sinus")
+LAW_ARGS = ["ns", "view", "t", "params", "i", "mem"]
+
+
+def _names(func):
+    py = getattr(func, "py_func", func)
+    return py.__name__, list(inspect.signature(py).parameters)
 
 
 @pytest.mark.parametrize(
     "func",
     [
-        ppc_mod.ppc_team,
-        ppc_mod.team_desired_velocity,
-        ppc_mod.ppc_desired_velocity,
-        ppc_mod.ppc_velocity_law,
-        grad_mod.gradient_team,
-        grad_mod.gradient_agent_law,
+        ppc_mod.init,
+        ppc_mod.act,
+        ppc_mod.margin,
+        ppc_mod.desired_velocity,
+        ppc_mod.desired_velocities,
+        grad_mod.init,
+        grad_mod.act,
+        grad_mod.margin,
+        zero_mod.act,
+        team_eval,
+        act_rows,
     ],
 )
 def test_kernel_signatures_take_no_model(func):
-    py = getattr(func, "py_func", func)
-    names = list(inspect.signature(py).parameters)
-    assert names, "no parameters read"
-    bad = [nm for nm in names if any(tok in nm.lower() for tok in FORBIDDEN)]
-    assert not bad, f"{py.__name__} takes model arguments {bad}"
+    name, args = _names(func)
+    assert args, "no parameters read"
+    bad = [nm for nm in args if any(tok in nm.lower() for tok in FORBIDDEN)]
+    assert not bad, f"{name} takes model arguments {bad}"
 
 
-def test_simulator_ppc_desired_velocity_signature():
-    names = list(inspect.signature(TeamSimulator.ppc_desired_velocity).parameters)
-    assert names == ["self", "x", "t"]
+@pytest.mark.parametrize("name", sorted(CONTROLLERS))
+def test_every_law_reads_only_the_local_view(name):
+    # the interface of controllers/base.py: nothing beyond the view, time, the
+    # controller's own design record, the agent's index and its memory
+    mod = CONTROLLERS[name].module
+    assert _names(mod.init)[1] == LAW_ARGS
+    assert _names(mod.margin)[1] == LAW_ARGS
+    assert _names(mod.act)[1] == LAW_ARGS + ["u", "held"]
+    fields = list(mod.Params._fields)
+    bad = [f for f in fields if any(tok in f.lower() for tok in FORBIDDEN)]
+    assert not bad, f"{name}.Params holds model fields {bad}"
+
+
+def test_local_view_holds_no_model():
+    assert LocalView._fields == ("slots", "own")
+    for layout in (SLOT, OWN, ppc_mod.AGENT):
+        bad = [f for f in layout.names if any(tok in f.lower() for tok in FORBIDDEN)]
+        assert not bad, bad
+
+
+def test_desired_velocities_signature():
+    assert _names(ppc_mod.desired_velocities)[1] == ["x", "t", "setup", "w", "out"]
+    assert _names(ppc_mod.desired_velocity)[1] == ["ns", "view"]
 
 
 def test_ppc_u_independent_of_team_parameters(scn, state):
@@ -599,25 +811,27 @@ def test_ppc_u_independent_of_team_parameters(scn, state):
         gust_sigma=(0.5, 1.0),
         gust_clip=2.0,
     )
-    # the packed controller parameters cannot see the model either
-    np.testing.assert_array_equal(pack_edges(heavy), pack_edges(scn))
-    np.testing.assert_array_equal(pack_agents(heavy), pack_agents(scn))
-    us, params = [], []
+    # the packed controller parameters and the edges' design cannot see the model either
+    for a, b in zip(ppc_mod.pack(heavy), ppc_mod.pack(scn), strict=True):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(pack_setup(heavy).design, pack_setup(scn).design)
+    us, mems, plants = [], [], []
     for s, seed in ((scn, 0), (scn, 1), (heavy, 2)):
         sim = TeamSimulator(s)
-        sim.reset(np.random.default_rng(seed), initial=init)
-        params.append(sim.team.params.copy())
-        u = np.zeros((s.n_agents, 6))
-        ppc_team(
-            sim.x[0], 0.0, sim.edges, sim.edge_f, sim.ptr, sim.nbr, sim.edg, sim.sgn,
-            sim.agent_f, sim.rho_v0[0], _scratch(s), np.zeros_like(u), u, np.zeros(3),
-        )  # fmt: skip
+        sim.reset([seed], initial=init)
+        plants.append(sim.plant[0].copy())
+        tm = Team(s)
+        x = np.ascontiguousarray(sim.x[0])
+        mem = tm.init(ppc_mod.pack(s), x)
+        u, _ = tm.act(ppc_mod.pack(s), x, 0.0, mem)
         us.append(u)
-    assert not np.allclose(params[0], params[1])
-    assert not np.allclose(params[0][..., 0], params[2][..., 0])  # masses differ
+        mems.append(mem)
+    assert not np.allclose(plants[0], plants[1])
+    assert not np.allclose(plants[0][:, 0], plants[2][:, 0])  # masses differ
     assert np.max(np.abs(us[0])) > 0.1
-    np.testing.assert_array_equal(us[0], us[1])
-    np.testing.assert_array_equal(us[0], us[2])
+    for k in (1, 2):
+        np.testing.assert_array_equal(mems[0], mems[k])
+        np.testing.assert_array_equal(us[0], us[k])
 
 
 # ---------------------------------------------------------------------- 6. locality
@@ -630,12 +844,14 @@ def _non_neighbour_pair(scn):
     raise AssertionError("complete graph")
 
 
-def test_law_is_local(scn, state):
+@pytest.mark.parametrize("name", sorted(CONTROLLERS))
+def test_law_is_local(scn, team, state, name):
     p, q, v, w = state
-    rho_v0 = np.full((scn.n_agents, 6), 20.0)
+    ctrl = controller(name)
+    params = ctrl.pack(scn)
+    mem = np.full((scn.n_agents, ctrl.mem_width), 20.0)
     t = 0.3
-    x = pack_state(p, q, v, w)[0]
-    u0, _, _ = _ppc_u(scn, x, t, rho_v0)
+    u0, _ = team.act(params, team.x(p, q, v, w), t, mem)
     checked = 0
     for i in range(scn.n_agents):
         nb = set(scn.graph.neighbours(i))
@@ -647,40 +863,59 @@ def test_law_is_local(scn, state):
             q2[j] += [0.02, 0.03, -0.05]
             v2[j] += [1.0, -2.0, 0.5]
             w2[j] += [0.7, 0.2, -1.1]
-            u1, _, _ = _ppc_u(scn, pack_state(p2, q2, v2, w2)[0], t, rho_v0)
+            u1, _ = team.act(params, team.x(p2, q2, v2, w2), t, mem)
             np.testing.assert_allclose(u1[i], u0[i], rtol=0, atol=1e-15)
-            assert not np.allclose(u1[j], u0[j])  # the perturbation did something
+            if name != "zero":
+                assert not np.allclose(u1[j], u0[j])  # the perturbation did something
             checked += 1
     assert checked > 0
 
 
-def test_law_ignores_neighbour_velocities_but_not_positions(scn, state):
+def test_law_ignores_neighbour_velocities_but_not_positions(scn, team, state):
     p, q, v, w = state
     rho_v0 = np.full((scn.n_agents, 6), 20.0)
     i = int(np.argmax(scn.graph.degree))
     j = scn.graph.neighbours(i)[0]
-    u0, _, _ = _ppc_u(scn, pack_state(p, q, v, w)[0], 0.3, rho_v0)
+    u0, _, _ = _ppc_u(scn, team, team.x(p, q, v, w), 0.3, rho_v0)
     v2, w2 = v.copy(), w.copy()
     v2[j] += [1.0, -1.0, 0.3]
     w2[j] += [-0.4, 0.8, 0.2]
-    u1, _, _ = _ppc_u(scn, pack_state(p, q, v2, w2)[0], 0.3, rho_v0)
+    u1, _, _ = _ppc_u(scn, team, team.x(p, q, v2, w2), 0.3, rho_v0)
     np.testing.assert_allclose(u1[i], u0[i], rtol=0, atol=1e-15)
     p2 = p.copy()
     p2[j] += [0.05, 0.0, 0.0]
-    u2, _, _ = _ppc_u(scn, pack_state(p2, q, v, w)[0], 0.3, rho_v0)
+    u2, _, _ = _ppc_u(scn, team, team.x(p2, q, v, w), 0.3, rho_v0)
     assert not np.allclose(u2[i], u0[i])
+
+
+def test_memory_is_per_agent(scn, team, state):
+    # agent i's law reads its own memory row only
+    p, q, v, w = state
+    x = team.x(p, q, v, w)
+    params = ppc_mod.pack(scn)
+    mem = team.init(params, x)
+    u0, _ = team.act(params, x, 0.4, mem)
+    mem2 = mem.copy()
+    mem2[2] *= 1.5
+    u1, _ = team.act(params, x, 0.4, mem2)
+    np.testing.assert_array_equal(np.delete(u1, 2, axis=0), np.delete(u0, 2, axis=0))
+    assert not np.allclose(u1[2], u0[2])
 
 
 # ---------------------------------------------------------------------- 7. gradient baseline
 def test_gradient_agent_law_hand_value():
-    gains = np.array([1.5, 2.0, 0.7, 0.4, 9.81 * 1.5])  # k_p, k_v, k_q, k_w, m_hat g
-    rel = np.array([[2.0, 1.0, 0.0], [0.0, -1.0, 1.5], [99.0, 99.0, 99.0]])
-    eq_seen = np.array([[0.1, -0.2, 0.3], [-0.05, 0.15, 0.4], [9.0, 9.0, 9.0]])
-    d2 = np.array([4.0, 2.25, 1.0])
+    gains = grad_mod.Params(1.5, 2.0, 0.7, 0.4, 9.81 * 1.5)  # k_p, k_v, k_q, k_w, m_hat g
+    rel = np.array([[2.0, 1.0, 0.0], [0.0, -1.0, 1.5]])
+    eq_seen = np.array([[0.1, -0.2, 0.3], [-0.05, 0.15, 0.4]])
+    d2 = np.array([4.0, 2.25])
     v = np.array([0.3, -0.1, 0.2, 0.5, -0.6, 0.1])
     phi, theta = 0.3, -0.4
-    u = np.zeros(6)
-    gradient_agent_law(2, rel, eq_seen, d2, v, phi, theta, gains, u)  # third slot unused
+    # the slots' e_p entries are garbage: the baseline computes e_p from rel_p and d2
+    slots = [dict(rel=rel[s], eq=eq_seen[s], d2=d2[s], e_p=77.0) for s in range(2)]
+    ns, view = make_view(slots, vel=v, euler=(phi, theta, 2.0))  # third slot unused
+    u = np.full(6, np.nan)
+    held = np.zeros(3)
+    _law_act(ns, view, 0.0, gains, 0, np.zeros(0), u, held)
     # e_p: 5 - 4 = 1 and 3.25 - 2.25 = 1
     a = 1.0 * rel[0] + 1.0 * rel[1]  # (2, 0, 1.5)
     f = -1.5 * a - 2.0 * v[:3] + np.array([0.0, 0.0, 9.81 * 1.5])
@@ -690,47 +925,70 @@ def test_gradient_agent_law_hand_value():
     np.testing.assert_allclose(u[3:], tau, rtol=1e-12, atol=1e-14)
     # by hand for the force: (-3 - 0.6, 0 + 0.2, -2.25 - 0.4 + 14.715)
     np.testing.assert_allclose(u[:3], [-3.6, 0.2, 12.065], rtol=1e-13)
+    np.testing.assert_array_equal(held, 0.0)  # no envelope, nothing held
+    assert _law_margin(ns, view, 0.0, gains, 0, np.zeros(0)) == np.inf
 
 
-def test_gradient_team_matches_incidence_form(scn, state):
+def test_gradient_team_matches_incidence_form(scn, team, state):
     p, q, v, w = state
-    gains = pack_gains(scn, k_p=0.8, k_q=1.3)
-    x = pack_state(p, q, v, w)[0]
-    ptr, nbr, edg, sgn = scn.graph.csr
-    u = np.zeros((scn.n_agents, 6))
-    gradient_team(
-        x, np.ascontiguousarray(scn.edges), pack_edges(scn), ptr, nbr, edg, sgn, gains,
-        _scratch(scn), u,
-    )  # fmt: skip
+    gains = grad_mod.pack(scn, k_p=0.8, k_q=1.3)
+    u, held = team.act(gains, team.x(p, q, v, w), 0.0, np.zeros((scn.n_agents, 0)))
+    np.testing.assert_array_equal(held, 0.0)
     e_p, e_q = edge_errors(scn, p, q)
     D = incidence_by_hand(scn.n_agents, np.asarray(scn.edges))
     tails, heads = scn.edges[:, 0], scn.edges[:, 1]
     m_hat = 0.5 * (scn.mass[0] + scn.mass[1])
+    k_v, k_w = grad_mod.DEFAULTS["k_v"], grad_mod.DEFAULTS["k_w"]
     for i in range(scn.n_agents):
-        f = -gains[0] * sum(
-            D[i, k] * e_p[k] * (p[tails[k]] - p[heads[k]]) for k in range(scn.n_edges)
-        )
-        f = f - GRADIENT_DEFAULTS["k_v"] * v[i] + np.array([0.0, 0.0, m_hat * scn.gravity])
+        f = -0.8 * sum(D[i, k] * e_p[k] * (p[tails[k]] - p[heads[k]]) for k in range(scn.n_edges))
+        f = f - k_v * v[i] + np.array([0.0, 0.0, m_hat * scn.gravity])
         s = sum(D[i, k] * e_q[k] for k in range(scn.n_edges))
-        tau = -1.3 * jq_inv_closed(q[i, 0], q[i, 1]) @ s - GRADIENT_DEFAULTS["k_w"] * w[i]
+        tau = -1.3 * jq_inv_closed(q[i, 0], q[i, 1]) @ s - k_w * w[i]
         np.testing.assert_allclose(u[i, :3], f, rtol=1e-11, atol=1e-11)
         np.testing.assert_allclose(u[i, 3:], tau, rtol=1e-11, atol=1e-11)
+    # no envelope of its own: infinite margins; time does not enter
+    m = team.margins(gains, team.x(p, q, v, w), 0.0, np.zeros((scn.n_agents, 0)))
+    assert np.all(m == np.inf)
+    u_late, _ = team.act(gains, team.x(p, q, v, w), 3.0, np.zeros((scn.n_agents, 0)))
+    np.testing.assert_array_equal(u_late, u)
 
 
 def test_pack_gains_values_and_rejections(scn):
-    g = pack_gains(scn, k_v=3.0)
+    g = grad_mod.pack(scn, k_v=3.0)
     m_hat = 0.5 * (scn.mass[0] + scn.mass[1])
+    d = grad_mod.DEFAULTS
     np.testing.assert_allclose(
-        g,
-        [GRADIENT_DEFAULTS["k_p"], 3.0, GRADIENT_DEFAULTS["k_q"], GRADIENT_DEFAULTS["k_w"],
-         m_hat * scn.gravity],
-    )  # fmt: skip
+        tuple(g), [d["k_p"], 3.0, d["k_q"], d["k_w"], m_hat * scn.gravity], rtol=1e-15
+    )
+    assert g.mg == pytest.approx(m_hat * scn.gravity, rel=1e-15)
     with pytest.raises(TypeError, match="k_x"):
-        pack_gains(scn, k_x=1.0)
+        grad_mod.pack(scn, k_x=1.0)
     with pytest.raises(TypeError):
-        pack_gains(scn, kp=1.0)
+        grad_mod.pack(scn, kp=1.0)
     with pytest.raises(ValueError, match="k_q"):
-        pack_gains(scn, k_q=-0.1)
+        grad_mod.pack(scn, k_q=-0.1)
     with pytest.raises(ValueError, match="k_p"):
-        pack_gains(scn, k_p=float("nan"))
-    assert pack_gains(scn, k_w=0.0)[3] == 0.0  # zero is allowed
+        grad_mod.pack(scn, k_p=float("nan"))
+    assert grad_mod.pack(scn, k_w=0.0).k_w == 0.0  # zero is allowed
+
+
+# ---------------------------------------------------------------------- 8. the registry
+def test_registry_lists_the_controllers():
+    assert names() == tuple(CONTROLLERS)
+    assert set(CONTROLLERS) == {"ppc", "gradient", "zero"}
+    assert CONTROLLERS["ppc"].own_envelope
+    assert not CONTROLLERS["gradient"].own_envelope and not CONTROLLERS["zero"].own_envelope
+    assert controller("ppc").mem_width == 6
+    assert controller("gradient").mem_width == 0 and controller("zero").mem_width == 0
+    with pytest.raises(ValueError, match="gradient"):
+        controller("pid")
+
+
+def test_zero_law_is_zero(scn, team, state):
+    p, q, v, w = state
+    params = zero_mod.pack(scn)
+    u, held = team.act(params, team.x(p, q, v, w), 0.5, np.zeros((scn.n_agents, 0)))
+    np.testing.assert_array_equal(u, 0.0)
+    np.testing.assert_array_equal(held, 0.0)
+    m = team.margins(params, team.x(p, q, v, w), 0.5, np.zeros((scn.n_agents, 0)))
+    assert np.all(m == np.inf)

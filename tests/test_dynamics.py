@@ -1,4 +1,4 @@
-"""The disturbed rigid-body team (ppc_marl.dynamics) against independent truth.
+"""The disturbed rigid-body team (ppc_marl.core.dynamics) against independent truth.
 
 Model under test (DESIGN.md, the paper's ``eq:system``), per agent::
 
@@ -8,34 +8,45 @@ Model under test (DESIGN.md, the paper's ``eq:system``), per agent::
 
 References: conservation laws, closed forms, a hand computation of the right-hand side,
 and scipy's DOP853 on an independently written Euler-angle model.
+
+The integrator under test is the package's physics step: the fixed RK4 step with the
+action held, then the quaternions renormalized, that the compiled closed loop takes
+(``TeamSimulator.advance(method="zoh")``; the package has no separate open-loop step). A
+constant action ``u`` is applied through the ``"zero"`` controller with ``u`` moved into
+the constant bias (``f - w_bias = 0 - (w_bias - f)``), the team's parameter rows and the
+held gust written into the simulator's records.
 """
 
 from __future__ import annotations
 
 import math
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from rotations import hamilton, quat_matrix, r_zyx, rx, ry, rz
 from scipy.integrate import solve_ivp
 
-from ppc_marl.dynamics import (
-    NP,
-    NX,
-    TeamParameters,
+import ppc_marl
+from ppc_marl.core.dynamics import (
     angular_momentum_inertial,
     gust_update,
     kinetic_energy,
     pack_state,
-    rhs_team,
-    rk4_step,
+    rhs_at_time,
+    sinusoid_factors,
     unpack_state,
 )
-from ppc_marl.kinematics import wrap_angle
+from ppc_marl.core.kinematics import wrap_angle
+from ppc_marl.core.records import NX, PLANT
+from ppc_marl.rollout.simulator import TeamSimulator
 
 PI = math.pi
 G = 9.81
+#: Columns of a team's plant rows, as documented: mass, inertia (3), A, omega_c, a1, a2,
+#: bias (6), gust sigma.
+NP = 15
+BIAS = slice(8, 14)
+SIGMA = 14
 
 
 # ----------------------------------------------------------------------------- references
@@ -66,27 +77,61 @@ def make_state(p, e, v, w):
     return x
 
 
-def make_par(m, inertia, a=0.0, omega_c=0.0, a1=0.0, a2=0.0, bias=None):
+def make_par(m, inertia, a=0.0, omega_c=0.0, a1=0.0, a2=0.0, bias=None, sigma=0.0):
+    """One agent's plant row, in the documented column order."""
     par = np.zeros(NP)
     par[0] = m
     par[1:4] = inertia
     par[4:8] = a, omega_c, a1, a2
     if bias is not None:
-        par[8:14] = bias
+        par[BIAS] = bias
+    par[SIGMA] = sigma
     return par
 
 
-def integrate(x, u, par, gust, gravity, dt, n, t0=0.0, callback=None):
-    work = np.empty((5,) + x.shape)
-    for k in range(n):
-        rk4_step(x, u, t0 + k * dt, dt, par, gust, gravity, work)
-        if callback is not None:
-            callback(k + 1, x)
+def integrate(x, u, par, gust, gravity, dt, n, callback=None):
+    """``n`` package physics steps of ``dt`` from ``t = 0`` with ``u`` (N, 6) held, in place.
+
+    One control period of one step each, the ``"zero"`` controller and ``u`` folded into
+    the bias (see the module docstring); gusts off, so the given one stays held. A
+    scenario has at least two agents: a one-agent team gets a non-interacting copy of its
+    agent. ``callback(k, x_k)`` sees the state after step ``k`` (as the loop recorded it).
+    """
+    n_ag = x.shape[0]
+    rows = np.r_[np.arange(n_ag), np.zeros(max(0, 2 - n_ag), dtype=int)]
+    scn = ppc_marl.random_tree_scenario(
+        len(rows), seed=0, gravity=gravity, dt=dt, control_period=dt, gust_sigma=0.0, gust_clip=0.0
+    )
+    sim = TeamSimulator(scn, 1)
+    sim.reset([0])
+    plant = np.array(par, dtype=float)[rows]
+    plant[:, BIAS] -= np.asarray(u, dtype=float)[rows]
+    sim.plant[0] = plant
+    sim.gust[0] = np.asarray(gust, dtype=float)[rows]
+    sim.x[0] = x[rows]
+    rec = sim.advance(n, "zero", "zoh", record_every=1)
+    stats = sim.stats(0)
+    assert stats["steps"] == n and not stats["diverged"]
+    np.testing.assert_array_equal(rec.u, 0.0)
+    np.testing.assert_array_equal(sim.gust[0], np.asarray(gust, dtype=float)[rows])
+    np.testing.assert_allclose(rec.t[:, 0], np.arange(n + 1) * dt, rtol=1e-15, atol=0)
+    if callback is not None:
+        for k in range(1, n + 1):
+            callback(k, rec.x[k, 0, :n_ag].copy())
+    x[:] = sim.x[0, :n_ag]
     return x
 
 
+def test_plant_rows_have_the_documented_columns():
+    assert PLANT.width == NP
+    assert PLANT.names == ("mass", "inertia", "amp", "freq", "a1", "a2", "bias", "gust_sigma")
+    starts = PLANT.start(*PLANT.names)
+    assert starts == (0, 1, 4, 5, 6, 7, BIAS.start, SIGMA)
+    assert PLANT.slice("bias") == BIAS
+
+
 # ------------------------------------------------------------------------ right-hand side
-def test_rhs_team_hand_computation():
+def test_rhs_hand_computation():
     """One disturbed agent and one undisturbed agent, every component worked out by hand."""
     t = 0.7
     e = (0.3, -0.2, 0.5)
@@ -101,10 +146,13 @@ def test_rhs_team_hand_computation():
     gust = np.array([[0.02, -0.01, 0.03, 0.015, -0.025, 0.005]] * 2)
     u = np.array([[1.0, 2.0, 20.0, 0.3, -0.4, 0.5]] * 2)
     out = np.full((2, NX), np.nan)
-    rhs_team(x, u, t, par, gust, G, out)
+    rhs_at_time(x, u, t, par, gust, G, out)
     assert np.all(np.isfinite(out))
 
     s = amp * math.sin(omega_c * t)
+    factors = np.full(2, np.nan)
+    sinusoid_factors(par, t, factors)
+    np.testing.assert_allclose(factors, [s, 0.0], rtol=1e-15, atol=0)
     w_sin = s * (a1 * np.r_[p, e] - a2 * np.r_[v, w])
     ix, iy, iz = inertia
     wx, wy, wz = w
@@ -139,7 +187,7 @@ def reference_rhs_euler(t, y, u, par, gust, gravity):
         amp, omega_c, a1, a2 = par[i, 4:8]
         p, e, v, w = y[i, :3], y[i, 3:6], y[i, 6:9], y[i, 9:]
         dist = amp * math.sin(omega_c * t) * (a1 * np.r_[p, e] - a2 * np.r_[v, w])
-        dist = dist + gust[i] + par[i, 8:14]
+        dist = dist + gust[i] + par[i, BIAS]
         out[i, :3] = v
         out[i, 3:6] = jq_ref(e[0], e[1]) @ w
         out[i, 6:9] = (u[i, :3] - dist[:3]) / m - np.array([0.0, 0.0, gravity])
@@ -147,7 +195,7 @@ def reference_rhs_euler(t, y, u, par, gust, gravity):
     return out.ravel()
 
 
-def test_rhs_team_matches_reference_at_random_states():
+def test_rhs_matches_reference_at_random_states():
     rng = np.random.default_rng(20)
     n = 6
     e = np.column_stack([rng.uniform(-3, 3, n), rng.uniform(-1.4, 1.4, n), rng.uniform(-3, 3, n)])
@@ -159,13 +207,15 @@ def test_rhs_team_matches_reference_at_random_states():
             rng.uniform(0.2, 2.0, (n, 3)),
             rng.uniform(0, 1, (n, 4)),
             rng.uniform(-0.5, 0.5, (n, 6)),
+            rng.uniform(0, 1, n),  # gust sigma: not part of the right-hand side
         ]
     )
+    assert par.shape == (n, NP)
     gust = rng.uniform(-0.3, 0.3, (n, 6))
     u = rng.normal(size=(n, 6)) * 3
     t = 1.234
     out = np.empty((n, NX))
-    rhs_team(x, u, t, par, gust, G, out)
+    rhs_at_time(x, u, t, par, gust, G, out)
     ref = reference_rhs_euler(t, np.c_[p, e, v, w].ravel(), u, par, gust, G).reshape(n, 12)
     np.testing.assert_allclose(out[:, 0:3], ref[:, 0:3], atol=1e-14)
     np.testing.assert_allclose(out[:, 7:13], ref[:, 6:12], rtol=1e-12, atol=1e-12)
@@ -186,8 +236,9 @@ def test_torque_free_asymmetric_body_conserves_energy_and_angular_momentum():
     x = make_state(p0, [[0.3, -0.5, 1.0], [-1.2, 0.4, 2.5]], v0, w0)
     u = np.zeros((2, 6))
     gust = np.zeros((2, 6))
-    e0 = kinetic_energy(x, par)
-    l0 = angular_momentum_inertial(x, par)
+    mass, inertia = par[:, 0], par[:, 1:4]
+    e0 = kinetic_energy(x, mass, inertia)
+    l0 = angular_momentum_inertial(x, inertia)
     dt, n = 1e-3, 4000
     omegas = []
     e_dev = np.zeros(2)
@@ -196,8 +247,8 @@ def test_torque_free_asymmetric_body_conserves_energy_and_angular_momentum():
     def check(k, xx):
         nonlocal e_dev, l_dev
         if k % 50 == 0:
-            e_dev = np.maximum(e_dev, np.abs(kinetic_energy(xx, par) / e0 - 1.0))
-            dl = np.linalg.norm(angular_momentum_inertial(xx, par) - l0, axis=1)
+            e_dev = np.maximum(e_dev, np.abs(kinetic_energy(xx, mass, inertia) / e0 - 1.0))
+            dl = np.linalg.norm(angular_momentum_inertial(xx, inertia) - l0, axis=1)
             l_dev = np.maximum(l_dev, dl / np.linalg.norm(l0, axis=1))
             omegas.append(xx[:, 10:13].copy())
 
@@ -219,9 +270,9 @@ def test_kinetic_energy_and_angular_momentum_formulas():
     q = rng.normal(size=(b, n, 4))
     q /= np.linalg.norm(q, axis=-1, keepdims=True)
     x = np.concatenate([rng.normal(size=(b, n, 3)), q, rng.normal(size=(b, n, 6))], axis=-1)
-    par = np.concatenate([rng.uniform(0.2, 2, (b, n, 4)), np.zeros((b, n, 10))], axis=-1)
-    ke = kinetic_energy(x, par)
-    lam = angular_momentum_inertial(x, par)
+    par = np.concatenate([rng.uniform(0.2, 2, (b, n, 4)), np.zeros((b, n, NP - 4))], axis=-1)
+    ke = kinetic_energy(x, par[..., 0], par[..., 1:4])
+    lam = angular_momentum_inertial(x, par[..., 1:4])
     assert ke.shape == (b, n) and lam.shape == (b, n, 3)
     for i in range(b):
         for j in range(n):
@@ -339,7 +390,8 @@ def test_rk4_is_fourth_order_against_solve_ivp():
 
 
 def test_rk4_step_keeps_quaternions_unit_at_coarse_steps():
-    """RK4 alone lets |quat| drift at coarse steps; rk4_step renormalizes after every step."""
+    """RK4 alone lets |quat| drift at coarse steps; the physics step renormalizes after
+    every step."""
     par = np.array([make_par(1.0, [0.3, 0.8, 1.4]), make_par(1.0, [1.0, 0.5, 0.2])])
     x = make_state(
         np.zeros((2, 3)),
@@ -415,7 +467,7 @@ def test_unpack_state_finite_exactly_at_gimbal_lock(theta):
     # the right-hand side there, with the Euler-angle-dependent disturbance on: finite
     par = np.tile(make_par(1.0, [0.5, 0.7, 0.9], 1.0, 1.0, 1.0, 1.0), (n, 1))
     out = np.empty((n, NX))
-    rhs_team(x[0], np.zeros((n, 6)), 0.5, par, np.zeros((n, 6)), G, out)
+    rhs_at_time(x[0], np.zeros((n, 6)), 0.5, par, np.zeros((n, 6)), G, out)
     assert np.all(np.isfinite(out))
 
 
@@ -490,28 +542,38 @@ def test_gust_stationary_variance_is_sigma_squared():
 
 
 # ------------------------------------------------------------------------ team parameters
-def _distinct_ranges():
-    return SimpleNamespace(
-        n_agents=5,
-        mass=(1.0, 1.1),
-        inertia=(2.0, 2.1),
-        sinusoid_amplitude=(3.0, 3.1),
-        sinusoid_frequency=(4.0, 4.1),
-        sinusoid_a1=(5.0, 5.1),
-        sinusoid_a2=(6.0, 6.1),
-        bias=(7.0, 7.1),
-        gust_sigma=(8.0, 8.1),
-        gravity=3.5,
-        gust_tau=0.7,
-        gust_clip=9.0,
-    )
+# Drawn at every episode start (``TeamSimulator.reset``) into the plant rows.
+DISTINCT_RANGES = dict(
+    n_agents=5,
+    mass=(1.0, 1.1),
+    inertia=(2.0, 2.1),
+    sinusoid_amplitude=(3.0, 3.1),
+    sinusoid_frequency=(4.0, 4.1),
+    sinusoid_a1=(5.0, 5.1),
+    sinusoid_a2=(6.0, 6.1),
+    bias=(7.0, 7.1),
+    gust_sigma=(8.0, 8.1),
+    gravity=3.5,
+    gust_tau=0.7,
+    gust_clip=9.0,
+)
 
 
-def _check_within(tp, scn, batch):
+def _distinct_ranges(**overrides):
+    return ppc_marl.load_scenario("default", **{**DISTINCT_RANGES, **overrides})
+
+
+def _episode_starts(scn, seeds):
+    sim = TeamSimulator(scn, len(seeds))
+    sim.reset(seeds)
+    return sim
+
+
+def _check_within(sim, scn, batch):
     n = scn.n_agents
-    par = tp.params
+    par = sim.plant
     assert par.shape == (batch, n, NP)
-    assert tp.gust_sigma.shape == (batch, n)
+    assert sim.gust.shape == (batch, n, 6)
 
     def within(a, rng_):
         lo, hi = rng_
@@ -523,57 +585,92 @@ def _check_within(tp, scn, batch):
     assert within(par[..., 5], scn.sinusoid_frequency)
     assert within(par[..., 6], scn.sinusoid_a1)
     assert within(par[..., 7], scn.sinusoid_a2)
-    assert within(np.abs(par[..., 8:14]), scn.bias)
-    assert within(tp.gust_sigma, scn.gust_sigma)
-    assert tp.gravity == scn.gravity
-    assert tp.gust_tau == scn.gust_tau
-    assert tp.gust_clip == scn.gust_clip
-    np.testing.assert_array_equal(tp.mass, par[..., 0])
-    np.testing.assert_array_equal(tp.inertia, par[..., 1:4])
+    assert within(np.abs(par[..., BIAS]), scn.bias)
+    assert within(par[..., SIGMA], scn.gust_sigma)
+    physics = sim.setup.physics
+    assert physics.gravity == scn.gravity
+    assert physics.gust_clip == scn.gust_clip
+    if scn.gust_sigma[1] > 0:
+        assert physics.gust_decay == pytest.approx(math.exp(-scn.control_period / scn.gust_tau))
+    else:
+        assert physics.gust_decay < 0  # gusts off
+    assert np.abs(sim.gust).max() <= scn.gust_clip
+    np.testing.assert_array_equal(PLANT.get(par, "mass"), par[..., 0])
+    np.testing.assert_array_equal(PLANT.get(par, "inertia"), par[..., 1:4])
 
 
 def test_team_parameters_sample_maps_each_range_to_its_column():
     scn = _distinct_ranges()
-    tp = TeamParameters.sample(scn, np.random.default_rng(30), batch=40)
-    _check_within(tp, scn, 40)
-    bias = tp.params[..., 8:14]
+    sim = _episode_starts(scn, list(range(30, 70)))
+    _check_within(sim, scn, 40)
+    bias = sim.plant[..., BIAS]
     assert (bias > 0).any() and (bias < 0).any()  # symmetric sign draw
     frac_pos = (bias > 0).mean()
     assert 0.4 < frac_pos < 0.6
     # spread over the ranges, not a constant
-    assert np.ptp(tp.params[..., 0]) > 0.05 and np.ptp(tp.params[..., 1:4]) > 0.05
+    assert np.ptp(sim.plant[..., 0]) > 0.05 and np.ptp(sim.plant[..., 1:4]) > 0.05
 
 
 @pytest.mark.parametrize("name", ["default", "paper_n4"])
 def test_team_parameters_sample_within_scenario_ranges(name):
-    import ppc_marl
-
     scn = ppc_marl.load_scenario(name)
-    tp = TeamParameters.sample(scn, np.random.default_rng(31), batch=64)
-    _check_within(tp, scn, 64)
+    sim = _episode_starts(scn, list(range(31, 31 + 64)))
+    _check_within(sim, scn, 64)
 
 
 def test_team_parameters_sample_is_deterministic_for_a_seed():
     scn = _distinct_ranges()
-    a = TeamParameters.sample(scn, np.random.default_rng(5), batch=3)
-    b = TeamParameters.sample(scn, np.random.default_rng(5), batch=3)
-    c = TeamParameters.sample(scn, np.random.default_rng(6), batch=3)
-    np.testing.assert_array_equal(a.params, b.params)
-    np.testing.assert_array_equal(a.gust_sigma, b.gust_sigma)
-    assert not np.array_equal(a.params, c.params)
-    ga = a.initial_gust(np.random.default_rng(7))
-    gb = b.initial_gust(np.random.default_rng(7))
-    np.testing.assert_array_equal(ga, gb)
-    assert ga.shape == (3, 5, 6)
-    assert np.abs(ga).max() <= scn.gust_clip
+    a = _episode_starts(scn, [5, 6, 5])
+    b = _episode_starts(scn, [5, 5, 5])
+    for k in (0, 2):
+        np.testing.assert_array_equal(a.plant[k], b.plant[0])
+        np.testing.assert_array_equal(a.gust[k], b.gust[0])
+        np.testing.assert_array_equal(a.x[k], b.x[0])
+    np.testing.assert_array_equal(b.plant[1], b.plant[0])
+    assert not np.array_equal(a.plant[1], a.plant[0])
+    assert not np.array_equal(a.gust[1], a.gust[0])
+    assert a.gust.shape == (3, 5, 6)
+    assert np.abs(a.gust).max() <= scn.gust_clip
+    assert np.any(a.gust != 0)
+
+
+def test_team_parameters_are_the_documented_draws_of_the_seeds_generator():
+    """paper_n4 gives its formation, so an episode's first draws from
+    ``np.random.default_rng(seed)`` are the plant's: uniform in each range, field after
+    field over the agents (mass, inertia x 3, A, omega_c, a1, a2, bias magnitudes x 6),
+    then the bias signs (a fair bit each, 0: negative), the gust sigmas, and the initial
+    gust ``clip(sigma z)``, z standard normal per agent and component."""
+    scn = ppc_marl.load_scenario("paper_n4", gust_sigma=(0.1, 0.3), gust_clip=0.25)
+    n = scn.n_agents
+    seeds = [0, 7, 2024]
+    sim = _episode_starts(scn, seeds)
+    for b, seed in enumerate(seeds):
+        rng = np.random.default_rng(seed)
+        cols = [
+            rng.uniform(*scn.mass, n),
+            rng.uniform(*scn.inertia, (n, 3)),
+            rng.uniform(*scn.sinusoid_amplitude, n),
+            rng.uniform(*scn.sinusoid_frequency, n),
+            rng.uniform(*scn.sinusoid_a1, n),
+            rng.uniform(*scn.sinusoid_a2, n),
+        ]
+        bias = rng.uniform(*scn.bias, (n, 6))
+        sign = rng.integers(0, 2, (n, 6), dtype=np.uint32)
+        sigma = rng.uniform(*scn.gust_sigma, n)
+        gust = np.clip(sigma[:, None] * rng.standard_normal((n, 6)), -0.25, 0.25)
+        ref = np.column_stack([*cols, np.where(sign == 0, -bias, bias), sigma])
+        np.testing.assert_array_equal(sim.plant[b], ref)
+        np.testing.assert_array_equal(sim.gust[b], gust)
+    assert np.any(np.abs(sim.gust) == 0.25) and np.any(np.abs(sim.gust) < 0.25)
 
 
 def test_initial_gust_is_clipped_and_scaled_by_sigma():
-    scn = _distinct_ranges()
-    scn.gust_clip = 0.5  # sigma ~ 8: nearly every draw clips
-    tp = TeamParameters.sample(scn, np.random.default_rng(8), batch=20)
-    g = tp.initial_gust(np.random.default_rng(9))
+    scn = _distinct_ranges(gust_clip=0.5)  # sigma ~ 8: nearly every draw clips
+    sim = _episode_starts(scn, list(range(8, 28)))
+    g = sim.gust
     assert np.abs(g).max() <= 0.5
     assert np.mean(np.abs(g) == 0.5) > 0.9
-    zero = TeamParameters(tp.params, np.zeros_like(tp.gust_sigma), 9.81, 1.0, 0.5)
-    np.testing.assert_array_equal(zero.initial_gust(np.random.default_rng(0)), 0.0)
+    # no gust at all without a gust sigma
+    zero = _episode_starts(_distinct_ranges(gust_sigma=0.0), list(range(8, 28)))
+    np.testing.assert_array_equal(zero.gust, 0.0)
+    np.testing.assert_array_equal(zero.plant[..., SIGMA], 0.0)

@@ -1,8 +1,8 @@
 """The ParallelEnv (formation_v0), its AEC form and the Gymnasium joint view.
 
-Expected values come from the state (``env.sim.x`` through ``unpack_state``), the
-scenario's own numbers, the simulator run by hand, or the ecosystem's checkers; never
-from an earlier run of the env itself.
+Expected values come from the state (``env.engine.state.x`` through ``unpack_state``),
+the scenario's own numbers, the simulator or the dynamics run by hand, or the
+ecosystem's checkers; never from an earlier run of the env itself.
 """
 
 from __future__ import annotations
@@ -16,10 +16,14 @@ import numpy as np
 import pytest
 
 import ppc_marl
-from ppc_marl.dynamics import unpack_state
-from ppc_marl.env import FormationJointEnv, FormationParallelEnv
-from ppc_marl.kinematics import rotation_matrix
-from ppc_marl.simulator import TeamSimulator
+from ppc_marl.core.dynamics import rhs_at_time, unpack_state
+from ppc_marl.core.kinematics import rotation_matrix
+from ppc_marl.core.records import X_QUAT
+from ppc_marl.environments.joint import FormationJointEnv
+from ppc_marl.environments.parallel import FormationParallelEnv
+from ppc_marl.rollout.simulator import TeamSimulator
+from ppc_marl.task.observation import SLOT_FIELDS, SLOT_SIZE
+from ppc_marl.task.reward import RewardWeights
 
 # `default` (envs/default.toml): a chain 0-1-2-3, d_des = 2, radius 0.5 (d_col = 1),
 # sensing range sqrt(7) (d_con = sqrt(7)), C_col = C_con = 3 m^2, limits 100 N / 50 N m.
@@ -27,6 +31,7 @@ D_COL = 1.0
 D_CON = math.sqrt(7.0)
 LIMITS = np.array([100.0, 100.0, 100.0, 50.0, 50.0, 50.0])
 ZERO6 = np.zeros(6, dtype=np.float32)
+TERMS = {"distance", "orientation", "effort", "envelope", "constraint", "band"}
 
 
 def zeros(env):
@@ -39,8 +44,18 @@ def seeded_actions(env, seed, scale=0.3):
 
 
 def sim_time(sim) -> float:
-    """The simulator's time of copy 0 (a float, or one entry per copy)."""
+    """The time of copy 0 of an engine or a simulator (both hold one entry per copy)."""
     return float(np.ravel(sim.t)[0])
+
+
+def state_of(env) -> np.ndarray:
+    """The env's physical state (N, NX) (its single copy)."""
+    return env.engine.state.x[0]
+
+
+def stream_of(env) -> np.ndarray:
+    """A copy of the env's random stream (the generator state, a uint64 array)."""
+    return env.engine.state.stream[0].copy()
 
 
 def wrap(a):
@@ -104,7 +119,7 @@ def test_state_layout_matches_simulator_state():
         s = env.state()
         assert s.shape == (12 * n + 1,) and s.dtype == np.float32
         assert env.state_space.contains(s)
-        p, q, v, w = unpack_state(env.sim.x[0])
+        p, q, v, w = unpack_state(state_of(env))
         per = s[:-1].reshape(n, 12)
         np.testing.assert_allclose(per[:, 0:3], p, rtol=1e-6, atol=1e-6)
         np.testing.assert_allclose(per[:, 3:6], q, rtol=1e-6, atol=1e-6)
@@ -115,10 +130,10 @@ def test_state_layout_matches_simulator_state():
 
 # ---------------------------------------------------------------------------- observations
 def expected_observation(env, i):
-    """Agent i's observation fields computed by hand from env.sim.x and the scenario."""
+    """Agent i's observation fields computed by hand from the state and the scenario."""
     scn = env.scenario
-    p, q, v, w = unpack_state(env.sim.x[0])
-    t = sim_time(env.sim)
+    p, q, v, w = unpack_state(state_of(env))
+    t = sim_time(env.engine)
     r = rotation_matrix(*q[i])
     out = {
         "v": v[i],
@@ -132,7 +147,7 @@ def expected_observation(env, i):
     edges = np.asarray(scn.edges)
     mine = [k for k in range(len(edges)) if i in edges[k]]  # increasing edge order
     ns = env.layout.n_slots
-    slot = {name: np.zeros((ns, w_)) for name, w_ in ppc_marl.observation.SLOT_FIELDS}
+    slot = {name: np.zeros((ns, w_)) for name, w_ in SLOT_FIELDS}
     for s, k in enumerate(mine):
         tail, head = edges[k]
         j = head if tail == i else tail
@@ -183,7 +198,7 @@ def test_observation_fields_by_hand(name, observe_position):
                 )
             # padding slots are all zero
             own = env.layout.own_size
-            assert np.all(obs[a][own + deg * 17 :] == 0.0)
+            assert np.all(obs[a][own + deg * SLOT_SIZE :] == 0.0)
     # at t = 0 the normalized distance envelope is 1 (so xi_p = e_p) and rho_q = rho_q0
     obs, _ = env.reset(seed=1)
     o = env.layout.split(obs["agent_1"])
@@ -217,8 +232,8 @@ def test_absolute_position_only_behind_the_flag():
     for a in o1:
         np.testing.assert_allclose(o1[a], o2[a], atol=1e-12)
     o3, _ = with_pos.reset(seed=0, options={"initial_state": moved})
-    np.testing.assert_allclose(with_pos.layout.split(o3["agent_2"])["position"],
-                               [9.0, -3.0, 11.0], atol=1e-6)  # fmt: skip
+    position = with_pos.layout.split(o3["agent_2"])["position"]
+    np.testing.assert_allclose(position, [9.0, -3.0, 11.0], atol=1e-6)
 
 
 # ---------------------------------------------------------------------------- rewards
@@ -229,8 +244,7 @@ def test_reward_terms_sum_to_the_reward():
         _, rew, _, _, infos = env.step(seeded_actions(env, k, scale=1.5))
         for a in rew:
             terms = infos[a]["reward_terms"]
-            assert set(terms) == {"distance", "orientation", "effort", "envelope", "constraint",
-                                  "band"}  # fmt: skip
+            assert set(terms) == TERMS
             assert abs(sum(terms.values()) - rew[a]) <= 1e-12
             assert type(rew[a]) is float
 
@@ -284,7 +298,7 @@ def test_distance_and_effort_terms_by_hand():
     for k in range(4):
         acts = seeded_actions(env, k, scale=1.4)  # some components saturate
         _, _, _, _, infos = env.step(acts)
-        p, _, _, _ = unpack_state(env.sim.x[0])
+        p, _, _, _ = unpack_state(state_of(env))
         e_p = ((p[edges[:, 0]] - p[edges[:, 1]]) ** 2).sum(1) - np.asarray(scn.d_des) ** 2
         for i, a in enumerate(env.possible_agents):
             mine = [kk for kk in range(len(edges)) if i in edges[kk]]
@@ -384,6 +398,104 @@ def test_max_cycles_truncation():
     assert ppc_marl.parallel_env("default").max_cycles == 500
     with pytest.raises(ValueError, match="max_cycles"):
         ppc_marl.parallel_env("default", max_cycles=-3)
+    with pytest.raises(ValueError, match="max_cycles"):
+        ppc_marl.parallel_env("default", max_cycles=0)
+    for bad in (2.5, "7"):
+        with pytest.raises((TypeError, ValueError), match="max_cycles"):
+            ppc_marl.parallel_env("default", max_cycles=bad)
+    one = ppc_marl.parallel_env("default", max_cycles=np.int64(1))
+    one.reset(seed=0)
+    _, _, _, trunc, _ = one.step(zeros(one))
+    assert all(trunc.values()) and one.agents == []
+
+
+# ---------------------------------------------------------------------------- divergence
+def collision_rewards():
+    """Each agent's reward at the step in which agent_0 collides with agent_1 (zero
+    actions, the default reward weights)."""
+    env = ppc_marl.parallel_env("default")
+    st = chain_state(v=[[6.0, 0, 0], [-6.0, 0, 0], [-6.0, 0, 0], [-6.0, 0, 0]])
+    env.reset(seed=0, options={"initial_state": st})
+    _, (_, rew, _, _, infos) = run_until_done(env, 20)
+    assert infos["agent_0"]["termination_reason"] == "collision"
+    return rew
+
+
+UNBOUNDED = {"force_max": float("inf"), "torque_max": float("inf")}
+HUGE = np.full(6, 1e200)  # finite (valid) actions whose forces overflow the state
+
+
+def check_diverged_step(env, out):
+    """A diverged step: a failure on every edge, finite (zero) observations."""
+    w = RewardWeights()
+    obs, rew, term, trunc, infos = out
+    agents = env.possible_agents
+    assert set(obs) == set(rew) == set(infos) == set(agents)
+    assert all(term.values()) and not any(trunc.values())
+    assert all(type(t) is bool for t in (*term.values(), *trunc.values()))
+    assert {i["termination_reason"] for i in infos.values()} == {"diverged"}
+    assert env.agents == [] and env.diverged
+    bound = collision_rewards()
+    for i, a in enumerate(agents):
+        deg = len(env.scenario.graph.neighbours(i))
+        assert obs[a].dtype == env.observation_space(a).dtype
+        assert np.all(obs[a] == 0.0), a
+        assert env.observation_space(a).contains(obs[a])
+        info = infos[a]
+        # every edge of the agent counts as left, collided and disconnected
+        assert info["cost"] >= 1 and info["cost"] == 3 * deg, a
+        assert info["envelope_violated"] is True
+        terms = info["reward_terms"]
+        assert terms["envelope"] == -w.envelope * deg
+        assert terms["constraint"] == -w.constraint * deg
+        assert terms["band"] == 0.0
+        assert all(np.isfinite(v) for v in terms.values())
+        assert type(rew[a]) is float and np.isfinite(rew[a])
+        assert abs(sum(terms.values()) - rew[a]) <= 1e-12
+        assert rew[a] <= bound[a], (a, rew[a], bound[a])
+
+
+def test_diverged_step_ends_the_episode_as_a_failure():
+    env = ppc_marl.parallel_env("default", render_mode="rgb_array", **UNBOUNDED)
+    env.reset(seed=0)
+    env.step(zeros(env))
+    out = env.step({a: HUGE.copy() for a in env.agents})
+    check_diverged_step(env, out)
+    assert env.render().shape[2] == 3  # a frame, even of a non-finite state
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step({a: ZERO6 for a in env.possible_agents})
+    # and the env starts over as a new one would
+    got = rollout(env, 4, steps=3)
+    want = rollout(ppc_marl.parallel_env("default", **UNBOUNDED), 4, steps=3)
+    assert same(got, want)
+    assert not env.diverged
+
+
+def test_diverged_step_in_the_first_period():
+    env = ppc_marl.parallel_env("default", **UNBOUNDED)
+    env.reset(seed=2)
+    check_diverged_step(env, env.step({a: HUGE.copy() for a in env.agents}))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_tiny_inertia_never_raises(seed):
+    """Bodies of 1e-4 kg m^2 spin up under the disturbances: whatever the state does, a
+    step returns (no exception escapes) and ends "diverged" or goes on with finite
+    observations and rewards."""
+    env = ppc_marl.parallel_env("default", inertia=[1e-4, 1e-4])
+    obs, _ = env.reset(seed=seed)
+    for _ in range(env.max_cycles):
+        obs, rew, term, trunc, infos = env.step(zeros(env))
+        assert all(np.isfinite(o).all() for o in obs.values())
+        assert all(np.isfinite(r) for r in rew.values())
+        reason = infos["agent_0"]["termination_reason"]
+        if any(term.values()):
+            assert reason == "diverged"
+            check_diverged_step(env, (obs, rew, term, trunc, infos))
+            break
+        assert reason is None
+        if not env.agents:
+            break
 
 
 # ---------------------------------------------------------------------------- seeding
@@ -427,14 +539,46 @@ def test_reset_without_seed_continues_the_generator():
     assert same(second, again)
 
 
+def test_seed_must_be_a_non_negative_integer():
+    env = ppc_marl.parallel_env("default")
+    twin = ppc_marl.parallel_env("default")
+    for e in (env, twin):
+        e.reset(seed=1)
+        e.step(zeros(e))
+    x, stream = env.engine.state.x.copy(), stream_of(env)
+    with pytest.raises(ValueError, match="seed"):
+        env.reset(seed=-1)
+    for bad in (1.5, np.array(4), np.float64(2.0), "3"):
+        with pytest.raises(TypeError, match="seed"):
+            env.reset(seed=bad)
+    # rejected: the running episode and the stream are as they were
+    np.testing.assert_array_equal(env.engine.state.x, x)
+    assert np.array_equal(env.engine.state.stream[0], stream)
+    assert env.agents == env.possible_agents
+    for k in range(3):
+        acts = seeded_actions(env, k)
+        assert same(env.step(acts), twin.step(acts))
+    # numpy integers are integers
+    want = rollout(ppc_marl.parallel_env("default"), 3, steps=3)
+    for seed in (np.int64(3), np.uint64(3), np.int32(3)):
+        assert same(rollout(env, seed, steps=3), want), type(seed)
+
+
 def test_seed_fixes_masses_and_disturbances():
     e1 = ppc_marl.parallel_env("default")
     e2 = ppc_marl.parallel_env("default")
     e1.reset(seed=8)
     e2.reset(seed=8)
-    np.testing.assert_array_equal(e1.sim.team.params, e2.sim.team.params)
+    np.testing.assert_array_equal(e1.engine.plant, e2.engine.plant)
+    np.testing.assert_array_equal(e1.engine.state.gust, e2.engine.state.gust)
     e2.reset(seed=9)
-    assert not np.array_equal(e1.sim.team.params, e2.sim.team.params)
+    assert not np.array_equal(e1.engine.plant, e2.engine.plant)
+    # the simulator reset with the same seed draws the same team
+    sim = TeamSimulator(e1.scenario, 1)
+    sim.reset([8])
+    np.testing.assert_array_equal(sim.plant, e1.engine.plant)
+    np.testing.assert_array_equal(sim.x, e1.engine.state.x)
+    np.testing.assert_array_equal(sim.gust, e1.engine.state.gust)
 
 
 # ---------------------------------------------------------------------------- reset options
@@ -447,7 +591,7 @@ def test_initial_state_override_is_used():
     st["v"] = rng.uniform(-0.5, 0.5, (4, 3))
     st["omega"] = rng.uniform(-0.5, 0.5, (4, 3))
     env.reset(seed=0, options={"initial_state": st})
-    p, q, v, w = unpack_state(env.sim.x[0])
+    p, q, v, w = unpack_state(state_of(env))
     np.testing.assert_allclose(p, st["p"], atol=1e-12)
     np.testing.assert_allclose(q, st["q"], atol=1e-12)
     np.testing.assert_allclose(v, st["v"], atol=1e-12)
@@ -455,9 +599,9 @@ def test_initial_state_override_is_used():
     # a partial override keeps the scenario's own draw for the other fields
     e2 = ppc_marl.parallel_env("default")
     e2.reset(seed=4)
-    p0, q0, _, w0 = unpack_state(e2.sim.x[0])
+    p0, q0, _, w0 = unpack_state(state_of(e2))
     e2.reset(seed=4, options={"initial_state": {"v": st["v"]}})
-    p1, q1, v1, w1 = unpack_state(e2.sim.x[0])
+    p1, q1, v1, w1 = unpack_state(state_of(e2))
     np.testing.assert_array_equal(p1, p0)
     np.testing.assert_allclose(q1, q0, atol=1e-12)
     np.testing.assert_allclose(w1, w0, atol=1e-12)
@@ -499,13 +643,13 @@ def test_rejected_reset_changes_nothing():
     for e in (env, twin):
         e.reset(seed=1)
         e.step(zeros(e))
-    rng_before = env._rng.bit_generator.state
-    x_before = env.sim.x.copy()
+    stream_before = stream_of(env)
+    x_before = env.engine.state.x.copy()
     with pytest.raises(ValueError):
         env.reset(seed=2, options={"initial_state": {"p": np.zeros((4, 3))}})
-    np.testing.assert_array_equal(env.sim.x, x_before)
+    np.testing.assert_array_equal(env.engine.state.x, x_before)
     assert env.agents == env.possible_agents
-    assert env._rng.bit_generator.state == rng_before
+    assert np.array_equal(env.engine.state.stream[0], stream_before)
     for k in range(5):  # the gusts (drawn from the generator) continue identically
         acts = seeded_actions(env, k)
         assert same(env.step(acts), twin.step(acts))
@@ -547,14 +691,14 @@ def test_bad_actions_raise_naming_the_agent_and_change_nothing(case):
         e.reset(seed=6)
         e.step(zeros(e))
     state = env.state()
-    x = env.sim.x.copy()
-    rng = env._rng.bit_generator.state
+    x = env.engine.state.x.copy()
+    stream = stream_of(env)
     cycles = env.cycles
     with pytest.raises(ValueError, match=agent):
         env.step(acts)
     np.testing.assert_array_equal(env.state(), state)
-    np.testing.assert_array_equal(env.sim.x, x)
-    assert env._rng.bit_generator.state == rng
+    np.testing.assert_array_equal(env.engine.state.x, x)
+    assert np.array_equal(env.engine.state.stream[0], stream)
     assert env.cycles == cycles and env.agents == env.possible_agents
     good = seeded_actions(env, 0)
     assert same(env.step(good), twin.step(good))
@@ -572,9 +716,9 @@ def test_constructor_arguments():
         ppc_marl.parallel_env("default", max_cycle=3)
     msg = str(exc.value)
     assert "max_cycle" in msg
-    for valid in ("max_cycles", "observe_position", "reward_weights", "team_reward",
-                  "terminate_on", "obs_dtype", "render_size", "render_mode"):  # fmt: skip
-        assert valid in msg
+    valid = ("max_cycles", "observe_position", "reward_weights", "team_reward", "terminate_on")
+    for name in (*valid, "obs_dtype", "render_size", "render_mode"):
+        assert name in msg
     env = ppc_marl.parallel_env("default", n_agents=6)
     assert env.scenario.n_agents == 6
     assert env.possible_agents == [f"agent_{i}" for i in range(6)]
@@ -587,6 +731,36 @@ def test_constructor_arguments():
 
 
 # ---------------------------------------------------------------------------- actions
+def held_period_by_hand(env, u):
+    """The env's next control period with the force and torque ``u`` (N, 6) [N, N m]
+    held, integrated here: K classical RK4 steps of ``rhs_at_time`` from the state,
+    gust and plant before the step, each quaternion renormalized after each step (the
+    documented zero-order-hold physics). Returns the state (N, NX) at the period's end."""
+    eng = env.engine
+    ph = eng.setup.physics
+    x = eng.state.x[0].copy()
+    gust = eng.state.gust[0].copy()  # held over the period (advanced at its end)
+    plant = eng.plant[0]
+    u = np.ascontiguousarray(u, dtype=float)
+    t0, dt = sim_time(eng), ph.dt
+
+    def f(xx, t):
+        out = np.empty_like(xx)
+        rhs_at_time(np.ascontiguousarray(xx), u, t, plant, gust, ph.gravity, out)
+        return out
+
+    for s in range(ph.substeps):
+        t = t0 + s * dt
+        k1 = f(x, t)
+        k2 = f(x + 0.5 * dt * k1, t + 0.5 * dt)
+        k3 = f(x + 0.5 * dt * k2, t + 0.5 * dt)
+        k4 = f(x + dt * k3, t + dt)
+        x = x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        quat = x[:, X_QUAT : X_QUAT + 4]
+        quat /= np.sqrt((quat**2).sum(axis=1))[:, None]
+    return x
+
+
 def test_actions_are_clipped_and_flagged_and_scaled_by_the_limits():
     scn = ppc_marl.load_scenario("default")
     env = ppc_marl.parallel_env(scn)
@@ -600,20 +774,24 @@ def test_actions_are_clipped_and_flagged_and_scaled_by_the_limits():
     clipped = {a: np.clip(v, -1, 1) for a, v in raw.items()}
     env.reset(seed=3)
     ref.reset(seed=3)
+    # the same period integrated here, with u = clip(a) * (force_max, torque_max)
+    u = np.stack([clipped[f"agent_{i}"].astype(float) for i in range(4)]) * LIMITS
+    want = held_period_by_hand(env, u)
     _, _, _, _, infos = env.step(raw)
     _, _, _, _, infos_ref = ref.step(clipped)
-    assert {a: i["saturated"] for a, i in infos.items()} == {
-        "agent_0": True, "agent_1": False, "agent_2": True, "agent_3": False}  # fmt: skip
+    saturated = {a: i["saturated"] for a, i in infos.items()}
+    assert saturated == {"agent_0": True, "agent_1": False, "agent_2": True, "agent_3": False}
     assert not any(i["saturated"] for i in infos_ref.values())
-    np.testing.assert_array_equal(env.sim.x, ref.sim.x)
-    # the same period through the simulator, with u = a * (force_max, torque_max)
-    sim = TeamSimulator(scn, 1)
-    rng = np.random.default_rng(3)
-    sim.reset(rng)
-    u = np.stack([clipped[f"agent_{i}"].astype(float) for i in range(4)]) * LIMITS
-    sim.advance(1, sim.draw_noise(rng, 1), "external", "zoh", u_ext=u[None, None])
-    np.testing.assert_allclose(env.sim.x, sim.x, rtol=0, atol=1e-13)
-    assert sim_time(env.sim) == pytest.approx(sim_time(sim))
+    np.testing.assert_array_equal(env.engine.state.x, ref.engine.state.x)
+    np.testing.assert_allclose(state_of(env), want, rtol=0, atol=1e-13)
+    assert sim_time(env.engine) == pytest.approx(scn.control_period)
+    # the batched env's copy applies the same force and torque and reaches the same state
+    venv = ppc_marl.FormationBatchEnv(scn, n_copies=1, seed=3)
+    venv.reset()
+    venv.step(np.stack([raw[a] for a in env.possible_agents]))
+    np.testing.assert_allclose(venv.last_u[0], u, rtol=1e-15, atol=0)
+    np.testing.assert_array_equal(venv.last_saturated[0], [True, False, True, False])
+    np.testing.assert_array_equal(venv.engine.state.x, env.engine.state.x)
 
 
 def test_unbounded_actuators_are_unscaled():
@@ -622,14 +800,52 @@ def test_unbounded_actuators_are_unscaled():
     assert np.all(np.isinf(sp.low)) and np.all(np.isinf(sp.high))
     env.reset(seed=0)
     acts = {a: np.array([0, 0, 5.0, 0, 0, 0], np.float32) for a in env.agents}
+    want = held_period_by_hand(env, np.tile([0, 0, 5.0, 0, 0, 0], (4, 1)))
     _, _, _, _, infos = env.step(acts)
     assert not any(i["saturated"] for i in infos.values())
+    np.testing.assert_allclose(state_of(env), want, rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize("name, seed", [("default", 5), ("paper_n4", 0)])
+def test_zero_actions_equal_the_simulators_zero_controller(name, seed):
+    """Reset with a seed draws what ``TeamSimulator.reset([seed])`` draws, and zero
+    actions step as the simulator's ``zero`` controller under ZOH, gusts included."""
+    env = ppc_marl.parallel_env(name)
     sim = TeamSimulator(env.scenario, 1)
-    rng = np.random.default_rng(0)
-    sim.reset(rng)
-    u = np.tile([0, 0, 5.0, 0, 0, 0], (4, 1))
-    sim.advance(1, sim.draw_noise(rng, 1), "external", "zoh", u_ext=u[None, None])
-    np.testing.assert_allclose(env.sim.x, sim.x, rtol=0, atol=1e-13)
+    env.reset(seed=seed)
+    sim.reset([seed])
+    np.testing.assert_array_equal(env.engine.state.x, sim.x)
+    np.testing.assert_array_equal(env.engine.plant, sim.plant)
+    np.testing.assert_array_equal(env.engine.state.gust, sim.gust)
+    for _ in range(5):
+        env.step(zeros(env))
+        sim.advance(1, "zero", "zoh")
+        np.testing.assert_allclose(env.engine.state.x, sim.x, rtol=0, atol=1e-13)
+        np.testing.assert_array_equal(env.engine.state.gust, sim.gust)
+        assert sim_time(env.engine) == pytest.approx(sim_time(sim), abs=1e-15)
+
+
+@pytest.mark.parametrize("name, seed", [("default", 3), ("star_n5", 1)])
+def test_ppc_through_the_env_reproduces_simulate_zoh(name, seed):
+    """PPC acting on float64 observations through the env is the simulator's sampled-data
+    PPC (``simulate(..., method="zoh")``), position by position over 50 periods."""
+    steps = 50
+    env = ppc_marl.parallel_env(name, obs_dtype=np.float64)
+    policy = ppc_marl.PPCPolicy(env)
+    duration = steps * env.scenario.control_period
+    roll = ppc_marl.simulate(name, "ppc", seed=seed, duration=duration, method="zoh")
+    assert roll.n_samples == steps + 1
+    obs, _ = env.reset(seed=seed)
+    np.testing.assert_array_equal(unpack_state(state_of(env))[0], roll.p[0])
+    for k in range(1, steps + 1):
+        acts = policy.act(obs)
+        assert all(a.dtype == np.float64 for a in acts.values())
+        obs, _, term, trunc, _ = env.step(acts)
+        assert not any(term.values()) and not any(trunc.values()), f"step {k}"
+        p, _, v, _ = unpack_state(state_of(env))
+        np.testing.assert_allclose(p, roll.p[k], rtol=0, atol=1e-12, err_msg=f"step {k}")
+        np.testing.assert_allclose(v, roll.v[k], rtol=0, atol=1e-10, err_msg=f"step {k}")
+        assert sim_time(env.engine) == pytest.approx(roll.t[k], abs=1e-12)
 
 
 # ---------------------------------------------------------------------------- rendering
@@ -650,16 +866,27 @@ def test_rgb_array_frames():
         assert none.render() is None
 
 
-def test_human_render_needs_a_display(monkeypatch):
+def test_human_render_without_a_display_warns_and_draws_nothing(monkeypatch):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    with pytest.raises(RuntimeError, match="display"):
-        ppc_marl.parallel_env("default", render_mode="human")
+    with pytest.warns(UserWarning, match="display"):
+        env = ppc_marl.parallel_env("default", render_mode="human")
+    env.reset(seed=0)
+    assert env.render() is None
+    env.step(zeros(env))  # a human-mode step renders: it must not fail either
+    assert env.render() is None
+    env.close()
 
 
 def test_invalid_render_mode():
     with pytest.raises(ValueError, match="render_mode"):
         ppc_marl.parallel_env("default", render_mode="ansi")
+
+
+@pytest.mark.parametrize("size", [(0, 10), ("a", 3), (240,), 240, (240, 160, 3), (240, 5000)])
+def test_invalid_render_size(size):
+    with pytest.raises(ValueError, match="render_size"):
+        ppc_marl.parallel_env("default", render_mode="rgb_array", render_size=size)
 
 
 # ---------------------------------------------------------------------------- pickling
@@ -699,6 +926,47 @@ def test_aec_episode(make):
     assert moves == 6 * 4
     assert aec.agents == []
     aec.close()
+
+
+def test_aec_rejected_action_mid_cycle_raises_and_the_cycle_continues():
+    """A rejected action (NaN, inf, wrong shape) raises naming the agent and is not
+    stored: the same agent is asked again, and with valid actions the run equals one
+    that never saw the bad ones (no reset needed), also when the rejected agent is the
+    cycle's last (whose action would start the step)."""
+    aec = ppc_marl.env("default", max_cycles=3)
+    ref = ppc_marl.env("default", max_cycles=3)
+    aec.reset(seed=4)
+    ref.reset(seed=4)
+    bad = {
+        5: np.array([0, np.nan, 0, 0, 0, 0], np.float32),  # agent_1, second cycle
+        7: np.array([0, 0, 0, np.inf, 0, 0], np.float32),  # agent_3, its last
+        8: np.zeros(5, np.float32),  # agent_0, third cycle
+    }
+    rng = np.random.default_rng(0)
+    moves = rejected = 0
+    for agent in aec.agent_iter():
+        assert ref.agent_selection == agent
+        got, want = aec.last(), ref.last()
+        np.testing.assert_array_equal(got[0], want[0])
+        assert got[1:4] == want[1:4]
+        if got[2] or got[3]:
+            aec.step(None)
+            ref.step(None)
+            continue
+        if moves in bad:
+            with pytest.raises(ValueError, match=agent):
+                aec.step(bad[moves])
+            rejected += 1
+            assert aec.agent_selection == agent  # still this agent's turn
+            np.testing.assert_array_equal(aec.last()[0], want[0])
+        action = (0.5 * rng.uniform(-1, 1, 6)).astype(np.float32)
+        aec.step(action)
+        ref.step(action.copy())
+        moves += 1
+    assert rejected == len(bad)
+    assert moves == 3 * 4
+    assert aec.agents == [] and ref.agents == []
+    np.testing.assert_array_equal(aec.unwrapped.state(), ref.unwrapped.state())
 
 
 # ---------------------------------------------------------------------------- Gymnasium

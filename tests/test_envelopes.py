@@ -11,16 +11,21 @@ import math
 import numpy as np
 import pytest
 
-from ppc_marl.envelopes import (
+from ppc_marl.core.envelopes import (
     BOUNDARY_HOLD,
     clamp_open,
+    edge_margins,
     eps_dist,
     eps_sym,
+    in_band,
     margin_dist,
     margin_sym,
     r_dist,
     r_sym,
     rho_exp,
+    rho_exp_array,
+    rho_p_at,
+    rho_p_floor,
     rho_p_normalized,
 )
 
@@ -69,6 +74,43 @@ def test_rho_p_normalized_hand_point():
     # same with the larger constant on the collision side: max() must pick C_col
     val = rho_p_normalized(2.0, 0.8, 8.0, 2.0, 0.5)
     assert val == pytest.approx(0.9 * math.exp(-1.0) + 0.1, rel=1e-14)
+
+
+def test_rho_p_at_from_its_floor_hand_values():
+    # rho_p(t) = (1 - floor) exp(-l_p t) + floor
+    assert rho_p_at(0.0, 0.1, 1.0) == 1.0
+    assert rho_p_at(1.0, 0.1, 1.0) == pytest.approx(0.9 * math.exp(-1.0) + 0.1, rel=1e-14)
+    assert rho_p_at(2.0, 0.25, math.log(2.0)) == pytest.approx(0.75 / 4.0 + 0.25, rel=1e-14)
+    assert rho_p_at(1e3, 0.4, 0.5) == pytest.approx(0.4, rel=1e-14)
+
+
+def test_rho_p_floor_is_rho_p_inf_over_the_larger_constant():
+    # per edge: 1.075 / max(5.25, 10.75) = 0.1, 0.8 / max(8, 2) = 0.1, 2 / max(3, 3) = 2/3
+    floor = rho_p_floor([1.075, 0.8, 2.0], np.array([5.25, 8.0, 3.0]), np.array([10.75, 2.0, 3.0]))
+    np.testing.assert_allclose(floor, [0.1, 0.1, 2.0 / 3.0], rtol=1e-14)
+    # the one definition: rho_p_normalized's late value is that floor
+    for k, (rpi, cc, cn) in enumerate(((1.075, 5.25, 10.75), (0.8, 8.0, 2.0), (2.0, 3.0, 3.0))):
+        late = rho_p_normalized(1e3, rpi, cc, cn, 1.0)
+        assert late == pytest.approx(floor[k], rel=1e-14)
+        assert rho_p_at(0.7, floor[k], 1.3) == pytest.approx(
+            rho_p_normalized(0.7, rpi, cc, cn, 1.3), rel=1e-15
+        )
+
+
+def test_rho_exp_array_hand_values_and_broadcasting():
+    t = np.array([0.0, 2.0, 50.0])
+    np.testing.assert_allclose(
+        rho_exp_array(t, 3.0, 1.0, 0.5),
+        [3.0, 2.0 * math.exp(-1.0) + 1.0, 2.0 * math.exp(-25.0) + 1.0],
+        rtol=1e-14,
+    )
+    # per-edge parameters broadcast against a column of times: (T, 1) x (M,) -> (T, M)
+    out = rho_exp_array(
+        t[:, None], np.array([1.5, 0.3]), np.array([0.5, 0.3]), np.array([2.0, 7.0])
+    )
+    assert out.shape == (3, 2)
+    np.testing.assert_allclose(out[:, 1], 0.3, rtol=1e-15)  # constant envelope
+    np.testing.assert_allclose(out[:, 0], [1.5, math.exp(-4.0) + 0.5, 0.5], rtol=1e-14)
 
 
 # ---------------------------------------------------------------------- transforms
@@ -225,3 +267,56 @@ def test_margin_sym_hand_values_and_signs():
     assert margin_sym(-1.0) == 0.0
     assert margin_sym(1.5) == -0.5
     assert margin_sym(-1.5) == -0.5
+
+
+def test_edge_margins_hand_values():
+    # e_p = 1.5 m^2 against rho_p = 0.5: xi = 3, C = (2, 6): min(1 + 3/2, 1 - 3/6) = 0.5;
+    # e_q = (0.1, -0.3, 0.2) against rho_q = 0.4: 1 - 0.3/0.4 = 0.25
+    mp, mq = edge_margins(1.5, 0.1, -0.3, 0.2, 0.5, 0.4, 2.0, 6.0)
+    assert mp == pytest.approx(0.5, rel=1e-15)
+    assert mq == pytest.approx(0.25, rel=1e-14)
+    # collision side: e_p = -0.75, rho_p = 0.5: xi = -1.5, min(1 - 1.5/2, 1 + 1.5/6) = 0.25
+    mp, mq = edge_margins(-0.75, 0.0, 0.0, 0.0, 0.5, 0.4, 2.0, 6.0)
+    assert mp == pytest.approx(0.25, rel=1e-15) and mq == 1.0
+    # outside: both negative (xi = 4 > C_con = 3; |e_q| = 0.6 > rho_q = 0.4)
+    mp, mq = edge_margins(2.0, 0.6, 0.0, 0.0, 0.5, 0.4, 2.0, 3.0)
+    assert mp == pytest.approx(1.0 - 4.0 / 3.0, rel=1e-14)
+    assert mq == pytest.approx(-0.5, rel=1e-14)
+
+
+@pytest.mark.parametrize(
+    "e_p, q",
+    [
+        (math.nan, (0.0, 0.0, 0.0)),
+        (math.inf, (0.0, 0.0, 0.0)),
+        (-math.inf, (0.0, 0.0, 0.0)),
+        (0.0, (math.nan, 0.0, 0.0)),
+        (0.0, (0.0, math.inf, 0.0)),
+        (0.0, (0.0, 0.0, -math.inf)),
+    ],
+)
+def test_edge_margins_of_a_non_finite_error_are_minus_inf(e_p, q):
+    mp, mq = edge_margins(e_p, *q, 0.5, 0.4, 2.0, 3.0)
+    if math.isfinite(e_p):
+        assert mp == 1.0
+    else:
+        assert mp == -math.inf
+    if all(math.isfinite(v) for v in q):
+        assert mq == 1.0
+    else:
+        assert mq == -math.inf
+
+
+def test_in_band_hand_values():
+    # |e_p| <= rho_p_inf = 0.2 and every |e_q,n| <= rho_q_inf = 0.1, bounds included
+    assert in_band(0.0, 0.0, 0.0, 0.0, 0.2, 0.1)
+    assert in_band(0.2, 0.1, -0.1, 0.1, 0.2, 0.1)
+    assert in_band(-0.2, -0.1, 0.05, 0.0, 0.2, 0.1)
+    assert not in_band(0.21, 0.0, 0.0, 0.0, 0.2, 0.1)
+    assert not in_band(-0.21, 0.0, 0.0, 0.0, 0.2, 0.1)
+    for k in range(3):
+        q = [0.0, 0.0, 0.0]
+        q[k] = -0.11
+        assert not in_band(0.0, *q, 0.2, 0.1)
+    assert not in_band(math.nan, 0.0, 0.0, 0.0, 0.2, 0.1)
+    assert not in_band(0.0, 0.0, math.nan, 0.0, 0.2, 0.1)

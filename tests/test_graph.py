@@ -1,4 +1,5 @@
-"""Tests for ppc_marl.graph against hand-derived incidence matrices, Laplacians and edge sets."""
+"""Tests for ppc_marl.scenario.graph against hand-derived incidence matrices, Laplacians and
+edge sets."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import re
 import numpy as np
 import pytest
 
-from ppc_marl.graph import Graph, check_tree, incidence_matrix, sensing_edges
+from ppc_marl.scenario.graph import Graph, check_tree, incidence_matrix, sensing_edges
 
 # A tree on 4 agents with mixed orientations: agent 1 is the tail of edges 1, 2 and
 # the head of edge 0 (the paper's tree {12, 23, 24} in 0-based indices).

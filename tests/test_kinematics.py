@@ -1,4 +1,4 @@
-"""Attitude kinematics (ppc_marl.kinematics) against independent truth.
+"""Attitude kinematics (ppc_marl.core.kinematics) against independent truth.
 
 Conventions under test (DESIGN.md): ZYX Euler angles ``q = (phi, theta, psi)``,
 ``R = Rz(psi) Ry(theta) Rx(phi)`` body to inertial, body-frame angular velocity
@@ -21,14 +21,16 @@ from hypothesis import strategies as st
 from rotations import hamilton, quat_matrix, r_zyx
 from scipy.linalg import expm
 
-from ppc_marl.kinematics import (
+from ppc_marl.core.kinematics import (
     euler_from_quat,
     jq,
     jq_inv,
+    jq_inv_apply,
     quat_derivative,
     quat_from_euler,
     rotation_matrix,
     wrap_angle,
+    wrap_angles,
 )
 
 PI = math.pi
@@ -157,13 +159,31 @@ def test_jq_inv_maps_euler_rates_to_body_rates_everywhere(theta_kind):
         rdot = (r_zyx(*(q + h * qdot)) - r_zyx(*(q - h * qdot))) / (2 * h)
         omega_true = vee(r_zyx(*q).T @ rdot)
         np.testing.assert_allclose(jq_inv(phi, theta) @ qdot, omega_true, atol=1e-8)
+        # the matrix-free form used by the compiled loop: the same map, as a tuple
+        np.testing.assert_allclose(jq_inv_apply(phi, theta, *qdot), omega_true, atol=1e-8)
+
+
+def test_jq_inv_apply_is_the_inverse_of_jq_applied_to_a_vector():
+    rng = np.random.default_rng(13)
+    for phi, theta, _ in random_euler(rng, 50, theta_max=1.5):
+        b = rng.uniform(-3, 3, 3)
+        out = jq_inv_apply(phi, theta, *b)
+        assert isinstance(out, tuple) and len(out) == 3
+        np.testing.assert_allclose(out, np.linalg.solve(jq(phi, theta), b), rtol=1e-10, atol=1e-12)
 
 
 # ---------------------------------------------------------------------------- quaternions
+def quat_of(phi, theta, psi) -> np.ndarray:
+    """``quat_from_euler`` (a 4-tuple ``(w, x, y, z)``) as an array."""
+    q = quat_from_euler(phi, theta, psi)
+    assert isinstance(q, tuple) and len(q) == 4
+    return np.array(q)
+
+
 def test_quat_from_euler_is_unit_and_matches_rotation_matrix():
     rng = np.random.default_rng(6)
     for phi, theta, psi in random_euler(rng, 100, theta_max=PI / 2):
-        q = quat_from_euler(phi, theta, psi)
+        q = quat_of(phi, theta, psi)
         assert np.linalg.norm(q) == pytest.approx(1.0, abs=1e-14)
         np.testing.assert_allclose(quat_matrix(q), r_zyx(phi, theta, psi), atol=1e-14)
 
@@ -171,7 +191,7 @@ def test_quat_from_euler_is_unit_and_matches_rotation_matrix():
 def test_euler_quat_round_trip():
     rng = np.random.default_rng(7)
     for e in random_euler(rng, 200, theta_max=1.5):
-        q = quat_from_euler(*e)
+        q = quat_of(*e)
         back = np.array(euler_from_quat(*q))
         np.testing.assert_allclose(back, e, atol=1e-11)
 
@@ -229,7 +249,7 @@ def test_quat_derivative_gives_the_euler_rate_relation():
     for e, w in zip(random_euler(rng, 40, theta_max=1.3), rng.uniform(-2, 2, (40, 3)), strict=True):
         e[0] = np.clip(e[0], -3.0, 3.0)  # stay off the atan2 branch cut of phi and psi
         e[2] = np.clip(e[2], -3.0, 3.0)
-        q = quat_from_euler(*e)
+        q = quat_of(*e)
         dq = np.array(quat_derivative(*q, *w))
 
         def euler_at(s, q=q, dq=dq):
@@ -294,3 +314,20 @@ def test_wrap_angle_property(a):
     # same angle: a - w is a whole number of turns
     turns = (a - w) / (2 * PI)
     assert abs(turns - round(turns)) < 1e-11 * max(1.0, abs(a))
+
+
+def test_wrap_angles_is_wrap_angle_elementwise():
+    """The numpy twin: the same half-open interval (-pi, pi], any array shape."""
+    special = np.array([0.0, PI, -PI, 3 * PI, -3 * PI, 2 * PI, -2 * PI, 1.5 * PI, -1.5 * PI])
+    expected = np.array([0.0, PI, PI, PI, PI, 0.0, 0.0, -PI / 2, PI / 2])
+    np.testing.assert_allclose(wrap_angles(special), expected, atol=1e-12)
+    rng = np.random.default_rng(14)
+    a = rng.uniform(-100.0, 100.0, (40, 3))
+    w = wrap_angles(a)
+    assert w.shape == a.shape
+    assert np.all((w > -PI) & (w <= PI))
+    ref = np.vectorize(math.remainder)(a, 2 * PI)
+    far = np.abs(np.abs(ref) - PI) > 1e-9
+    np.testing.assert_allclose(w[far], ref[far], atol=1e-12)
+    np.testing.assert_allclose(w[far], np.vectorize(wrap_angle)(a)[far], rtol=0, atol=1e-13)
+    assert float(wrap_angles(-PI)) == PI

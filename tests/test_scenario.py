@@ -1,4 +1,5 @@
-"""Tests for ppc_marl.scenario: loading, overrides, inheritance, validation, sampling, packaging.
+"""Tests for ppc_marl.scenario: loading, overrides, inheritance, validation, sampling,
+packaging.
 
 Expected values are derived by hand from the TOML files and the paper (see the comments),
 not taken from earlier runs of the code.
@@ -19,7 +20,10 @@ import numpy as np
 import pytest
 
 from ppc_marl import Scenario, load_scenario, random_tree_scenario, scenario_names
+from ppc_marl.core import rng as R
+from ppc_marl.core.sampling import sample_formation
 from ppc_marl.scenario import InitialState
+from ppc_marl.scenario.packing import pack_sampling, pack_topology
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -374,6 +378,221 @@ def test_extends_itself_raises(tmp_path):
     _write(s, f'extends = "{s}"\nn_agents = 4\n')
     with pytest.raises(ValueError, match="cycle"):
         load_scenario(s)
+
+
+# ---------------------------------------------------------------------- names and paths
+def test_a_name_resolves_only_inside_envs(tmp_path, monkeypatch):
+    """A bare name is a shipped scenario, never a file of the working directory."""
+    monkeypatch.chdir(tmp_path)
+    _write(tmp_path / "mine.toml", 'extends = "default"\nn_agents = 3\n')
+    _write(tmp_path / "default", 'extends = "default"\nn_agents = 6\n')  # a decoy
+    with pytest.raises(ValueError, match=r"unknown scenario 'mine'.*default"):
+        load_scenario("mine")
+    scn = load_scenario("default")
+    assert scn.source == "envs/default.toml" and scn.n_agents == 4
+
+
+def test_anything_else_is_a_path(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    _write(tmp_path / "mine.toml", 'extends = "default"\nn_agents = 5\n')
+    _write(tmp_path / "default", 'extends = "default"\nn_agents = 6\n')
+    (tmp_path / "sub").mkdir()
+    _write(tmp_path / "sub" / "plain", 'extends = "default"\nn_agents = 7\n')
+    assert load_scenario("mine.toml").n_agents == 5  # a .toml suffix: a relative path
+    assert load_scenario(str(tmp_path / "mine.toml")).n_agents == 5
+    assert load_scenario(Path("default")).n_agents == 6  # a Path is a path, even bare
+    assert load_scenario("./default").n_agents == 6  # a separator: a path
+    assert load_scenario("sub/plain").n_agents == 7
+    # a path is never looked up in envs/: there is no default.toml here
+    with pytest.raises(FileNotFoundError, match=r"default\.toml.*does not exist"):
+        load_scenario("default.toml")
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        load_scenario("./paper_n4")
+
+
+def test_extends_by_name_ignores_a_file_of_that_name_beside_it(tmp_path):
+    """``extends = "default"`` is the shipped scenario even next to a default.toml."""
+    _write(
+        tmp_path / "default.toml",
+        "n_agents = 7\n[graph]\ntopology = 'chain'\n[initial]\ndistance_range = [1.5, 2.5]\n",
+    )
+    child = _write(tmp_path / "child.toml", 'extends = "default"\n[simulation]\ndt = 0.001\n')
+    scn = load_scenario(child)
+    assert scn.n_agents == 4 and scn.gamma[0] == 25.0  # envs/default.toml's values
+    # ... while the path form takes the file beside it
+    other = _write(tmp_path / "other.toml", 'extends = "default.toml"\n')
+    assert load_scenario(other).n_agents == 7
+
+
+def test_scenario_reference_of_another_type_is_refused():
+    with pytest.raises(TypeError, match=r"name .*path.*got int 5"):
+        load_scenario(5)
+
+
+# ---------------------------------------------------------------------- bad files
+@pytest.mark.parametrize("value", ["5", "1.5", "true", '["default"]'])
+def test_extends_must_be_a_string_naming_the_file(tmp_path, value):
+    f = _write(tmp_path / "ext.toml", f"extends = {value}\nn_agents = 4\n")
+    with pytest.raises(ValueError, match=rf"^{re.escape(str(f))}: extends must be .*string"):
+        load_scenario(f)
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "n_agents = = 4\n",
+        "n_agents = 4\n[agents\nradius = 0.5\n",
+        'extends = "default\n',
+        "n_agents = 4\nn_agents = 5\n",  # a key defined twice
+    ],
+)
+def test_malformed_toml_names_the_file(tmp_path, text):
+    f = _write(tmp_path / "bad.toml", text)
+    with pytest.raises(ValueError, match=rf"^{re.escape(str(f))}: malformed TOML"):
+        load_scenario(f)
+
+
+def test_malformed_base_file_is_the_one_named(tmp_path):
+    base = _write(tmp_path / "base.toml", "n_agents = [\n")
+    child = _write(tmp_path / "child.toml", 'extends = "base.toml"\n')
+    with pytest.raises(ValueError, match=rf"^{re.escape(str(base))}: malformed TOML"):
+        load_scenario(child)
+
+
+@pytest.mark.parametrize(
+    "data",
+    [
+        bytes(range(256)),  # not UTF-8
+        b"\xff\xfe" + "n_agents = 4\n".encode("utf-16-le"),  # UTF-16 with a BOM
+        b"n_agents = 4\x00\x01\x02\n",  # valid UTF-8, but control characters
+        np.random.default_rng(0).bytes(512),
+    ],
+)
+def test_binary_file_names_the_file(tmp_path, data):
+    f = tmp_path / "blob.toml"
+    f.write_bytes(data)
+    with pytest.raises(ValueError, match=rf"^{re.escape(str(f))}: (not a text file|malformed)"):
+        load_scenario(f)
+
+
+# ---------------------------------------------------------------------- integer fields
+@pytest.mark.parametrize("field, value", [("tree_seed", 1.7), ("max_degree", 2.9)])
+def test_integer_fields_refuse_fractions_not_truncate(field, value):
+    pattern = rf"{field} must be an integer .*got {value}"
+    with pytest.raises(ValueError, match=pattern):
+        Scenario(n_agents=5, topology="random", distance_range=[1.5, 2.5], **{field: value})
+    with pytest.raises(ValueError, match=rf"^envs/default\.toml: {pattern}"):
+        load_scenario("default", topology="random", **{field: value})
+
+
+def test_integer_fields_refused_from_a_toml_file_and_by_random_tree_scenario(tmp_path):
+    f = _write(
+        tmp_path / "seed.toml",
+        'extends = "default"\n[graph]\ntopology = "random"\ntree_seed = 1.7\n',
+    )
+    with pytest.raises(ValueError, match=rf"^{re.escape(str(f))}: tree_seed must be an integer"):
+        load_scenario(f)
+    with pytest.raises(ValueError, match=r"tree_seed must be an integer .*1\.7"):
+        random_tree_scenario(10, seed=1.7)
+    with pytest.raises(ValueError, match=r"max_degree must be an integer .*2\.9"):
+        random_tree_scenario(10, seed=1, max_degree=2.9)
+    # a truncation would have given the tree of seed 1 (or max_degree 2): the integral
+    # values themselves are accepted and give exactly their own tree
+    a = random_tree_scenario(10, seed=2.0, max_degree=3.0)
+    np.testing.assert_array_equal(a.edges, random_tree_scenario(10, seed=2).edges)
+    assert a.tree_seed == 2 and a.max_degree == 3
+
+
+@pytest.mark.parametrize("field, value", [("tree_seed", -1), ("max_degree", 1), ("tree_seed", "3")])
+def test_integer_fields_refuse_out_of_range_or_non_numbers(field, value):
+    with pytest.raises(ValueError, match=rf"{field} must be an integer"):
+        Scenario(n_agents=5, topology="random", distance_range=[1.5, 2.5], **{field: value})
+
+
+# ---------------------------------------------------------------------- duration
+@pytest.mark.parametrize("duration", [0.01, 0.019, 1e-6])
+def test_duration_shorter_than_one_control_period_is_refused(duration):
+    # default.toml: control_period = 0.02 s
+    with pytest.raises(
+        ValueError,
+        match=r"^envs/default\.toml: duration = .* must be at least one control period \(0\.02",
+    ):
+        load_scenario("default", duration=duration)
+    with pytest.raises(ValueError, match=r"duration .*at least one control period"):
+        chain3(duration=duration / 2.0)  # against chain3's control_period 0.01 s
+
+
+def test_duration_of_exactly_one_control_period_is_one_step():
+    scn = load_scenario("default", duration=0.02)
+    assert scn.n_steps == 1
+    assert chain3(duration=0.01).n_steps == 1
+
+
+# ---------------------------------------------------------------------- non-numeric input
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("mass", "heavy"),
+        ("mass", ["light", "heavy"]),
+        ("inertia", "big"),
+        ("bias", [0.0, "x"]),
+    ],
+)
+def test_non_numeric_range_names_the_field(field, value):
+    with pytest.raises(ValueError, match=rf"^{field} must be (numeric|a number)"):
+        chain3(**{field: value})
+    with pytest.raises(ValueError, match=rf"^envs/default\.toml: {field} must be"):
+        load_scenario("default", **{field: value})
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("radius", [0.5, [0.5, 0.5], 0.5]),
+        ("radius", [[0.5], [0.5, 0.5], [0.5]]),
+        ("sensing_range", [4.0, [], 4.0]),
+        ("positions", [[0.0, 0.0, 0.0], [2.0, 0.0], [4.0, 0.0, 0.0]]),
+    ],
+)
+def test_ragged_array_names_the_field(field, value):
+    with pytest.raises(ValueError, match=rf"^{field} must be .*(ragged|shape)"):
+        chain3(**{field: value})
+
+
+def test_ragged_radius_in_a_toml_file_names_file_and_field(tmp_path):
+    f = _write(tmp_path / "r.toml", 'extends = "default"\n[agents]\nradius = [0.5, [0.5, 0.5]]\n')
+    with pytest.raises(ValueError, match=rf"^{re.escape(str(f))}: radius must be .*ragged"):
+        load_scenario(f)
+
+
+def test_non_numeric_mass_in_a_toml_file_names_file_and_field(tmp_path):
+    f = _write(tmp_path / "m.toml", 'extends = "default"\n[dynamics]\nmass = "heavy"\n')
+    with pytest.raises(ValueError, match=rf"^{re.escape(str(f))}: mass must be numeric"):
+        load_scenario(f)
+
+
+@pytest.mark.parametrize(
+    "edges",
+    [
+        "0-1, 1-2",
+        ["0-1", "1-2"],
+        [["0", "1"], ["1", "2"]],
+        [[0, 1], [1, "2"]],
+        [["a", "b"], ["b", "c"]],
+    ],
+)
+def test_string_edges_name_the_field(edges):
+    with pytest.raises(ValueError, match=r"^edges must"):
+        chain3(edges=edges)
+
+
+def test_string_edges_in_a_toml_file_name_file_and_field(tmp_path):
+    f = _write(
+        tmp_path / "e.toml",
+        'extends = "paper_n4"\n[graph]\nedges = [["0", "1"], ["1", "2"], ["1", "3"]]\n',
+    )
+    with pytest.raises(ValueError, match=rf"^{re.escape(str(f))}: edges must"):
+        load_scenario(f)
 
 
 # ---------------------------------------------------------------------- random trees
@@ -741,6 +960,41 @@ def test_random_tree_sampled_initial_states_satisfy_t0_conditions():
         _assert_valid_initial(scn, scn.sample_initial_state(np.random.default_rng(seed)))
 
 
+def _as_initial(f: np.ndarray) -> InitialState:
+    """An (N, 12) initial-state row block (p, q, v, omega) as an InitialState."""
+    return InitialState(f[:, 0:3].copy(), f[:, 3:6].copy(), f[:, 6:9].copy(), f[:, 9:12].copy())
+
+
+@pytest.mark.parametrize("which", ["default", "random_tree"])
+def test_sample_formation_kernel_writes_a_valid_formation(which):
+    """The compiled sampler, called directly: one (N, 12) row block per draw, valid at
+    t = 0, centred on the origin, and the same draw as ``sample_initial_state``."""
+    scn = load_scenario("default") if which == "default" else random_tree_scenario(12, seed=5)
+    spec, topo = pack_sampling(scn), pack_topology(scn)
+    for seed in range(20):
+        st = R.state_from(np.random.default_rng(seed))
+        f = np.full((scn.n_agents, 12), np.nan)
+        assert sample_formation(st, spec, topo, f) is True
+        init = _as_initial(f)
+        _assert_valid_initial(scn, init)
+        scn.check_initial_state(init)
+        np.testing.assert_allclose(init.p.mean(axis=0), 0.0, atol=1e-12)
+        g = np.random.default_rng(seed)
+        ref = scn.sample_initial_state(g)
+        np.testing.assert_array_equal(init.p, ref.p)
+        np.testing.assert_array_equal(init.q, ref.q)
+        assert (R.state_from(g) == st).all()  # both left the stream at the same place
+
+
+def test_sample_formation_kernel_reports_an_impossible_formation():
+    scn = load_scenario("default")
+    # bodies 50 m apart cannot sit on edges of at most 2.4 m
+    spec = pack_sampling(scn)._replace(clearance=50.0)
+    f = np.zeros((scn.n_agents, 12))
+    st = R.state_from(np.random.default_rng(0))
+    assert sample_formation(st, spec, pack_topology(scn), f) is False
+
+
 def test_sample_initial_state_is_deterministic_per_seed():
     scn = load_scenario("default")
     a = scn.sample_initial_state(np.random.default_rng(7))
@@ -806,6 +1060,15 @@ def _shipped_tomls() -> set[str]:
     return {f"ppc_marl/envs/{p.name}" for p in ENVS.glob("*.toml")}
 
 
+def _package_modules() -> set[str]:
+    """Every module of the package's source tree (its subpackages included): importing
+    ``load_scenario`` from an installed copy imports ``ppc_marl``, which needs them all."""
+    pkg = REPO / "ppc_marl"
+    mods = {f"ppc_marl/{p.relative_to(pkg).as_posix()}" for p in pkg.rglob("*.py")}
+    assert {"ppc_marl/scenario/model.py", "ppc_marl/scenario/loading.py"} <= mods
+    return mods
+
+
 def test_build_py_ships_the_scenario_files(tmp_path):
     """setuptools' build_py (what a wheel holds) maps envs/*.toml to ppc_marl/envs/."""
     if importlib.util.find_spec("setuptools") is None:
@@ -824,7 +1087,17 @@ def test_build_py_ships_the_scenario_files(tmp_path):
     assert {"ppc_marl/envs/paper_n4.toml", "ppc_marl/envs/default.toml"} <= files
     assert _shipped_tomls() <= files
     assert "ppc_marl/envs/__init__.py" in files  # importlib.resources needs the package
-    assert "ppc_marl/scenario.py" in files and "ppc_marl/graph.py" in files
+    # the scenario code (now the ppc_marl.scenario subpackage) and what it imports
+    assert {
+        "ppc_marl/scenario/__init__.py",
+        "ppc_marl/scenario/model.py",
+        "ppc_marl/scenario/loading.py",
+        "ppc_marl/scenario/graph.py",
+        "ppc_marl/scenario/packing.py",
+        "ppc_marl/core/sampling.py",
+    } <= files
+    missing = _package_modules() - files
+    assert not missing, f"modules left out of the build: {sorted(missing)}"
     assert (out / "ppc_marl/envs/paper_n4.toml").read_bytes() == (
         ENVS / "paper_n4.toml"
     ).read_bytes()
@@ -877,4 +1150,6 @@ def test_wheel_contains_the_scenario_files(tmp_path):
         assert "ppc_marl/envs/default.toml" in names
         assert _shipped_tomls() <= names
         assert "ppc_marl/envs/__init__.py" in names
+        missing = _package_modules() - names
+        assert not missing, f"modules left out of the wheel: {sorted(missing)}"
         assert zf.read("ppc_marl/envs/paper_n4.toml") == (ENVS / "paper_n4.toml").read_bytes()

@@ -1,4 +1,10 @@
-"""Closed-loop behaviour: PPC's guarantees, the integrators against scipy, determinism."""
+"""Closed-loop behaviour: PPC's guarantees, the integrators against scipy, determinism.
+
+Methods (``ppc_marl.rollout.simulate``): ``"rk4"`` fixed-step RK4 with the controller at
+every stage, ``"zoh"`` the controller held per control period, ``"continuous"`` the
+adaptive Dormand-Prince 5(4) that never holds a normalized error at its bound and ends
+the run at a true envelope exit, ``"solve_ivp"`` scipy's reference.
+"""
 
 from __future__ import annotations
 
@@ -8,15 +14,15 @@ import pytest
 import ppc_marl
 from ppc_marl.checker import check_scenario
 from ppc_marl.cli import main as cli_main
-from ppc_marl.metrics import settling_time
+from ppc_marl.rollout.metrics import settling_time
 
 
 @pytest.fixture(scope="module")
 def paper_roll():
-    return ppc_marl.simulate("paper_n4", controller="ppc", seed=0, method="continuous")
+    return ppc_marl.simulate("paper_n4", controller="ppc", seed=0, method="rk4")
 
 
-def test_paper_n4_continuous_holds_every_envelope(paper_roll):
+def test_paper_n4_rk4_holds_every_envelope(paper_roll):
     r = paper_roll
     m = r.metrics
     # margins are tracked at every one of the 100,000 physics steps
@@ -55,10 +61,10 @@ def test_ppc_holds_on_random_trees(case):
     n = int(rng.integers(3, 31))
     scn = ppc_marl.random_tree_scenario(n, seed=case, duration=5.0)
     roll = ppc_marl.simulate(scn, controller="ppc", seed=case, method="zoh")
-    team = roll.team
+    plant = roll.plant  # (N, PLANT.width): mass, inertia (3), A, omega_c, a1, a2, bias (6), ...
     # masses, inertias and disturbances are random and nonzero
-    assert np.ptp(team.mass) > 0 and np.ptp(team.inertia) > 0
-    assert np.abs(team.params[..., 4]).max() > 0 and np.abs(team.params[..., 8:]).max() > 0
+    assert np.ptp(plant[:, 0]) > 0 and np.ptp(plant[:, 1:4]) > 0
+    assert np.abs(plant[:, 4]).max() > 0 and np.abs(plant[:, 8:14]).max() > 0
     m = roll.metrics
     assert m["envelopes_held"], (n, m["min_margin_p"], m["min_margin_q"])
     assert m["velocity_envelopes_held"], (n, m["min_margin_v"])
@@ -71,7 +77,7 @@ def test_rk4_closed_loop_converges_to_solve_ivp_at_fourth_order():
     errs = []
     for dt in (1e-4, 5e-5, 2.5e-5):
         scn = ppc_marl.load_scenario("paper_n4", dt=dt)
-        a = ppc_marl.simulate(scn, duration=dur, method="continuous")
+        a = ppc_marl.simulate(scn, duration=dur, method="rk4")
         np.testing.assert_allclose(a.t, ref.t)
         errs.append(np.abs(a.v[-1] - ref.v[-1]).max())
     orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
@@ -81,9 +87,10 @@ def test_rk4_closed_loop_converges_to_solve_ivp_at_fourth_order():
 
 def test_solve_ivp_with_gusts_matches_rk4():
     # gusts are held per control period in both; default's physics step is 5 ms
-    a = ppc_marl.simulate("default", seed=3, duration=1.0, method="continuous")
-    b = ppc_marl.simulate("default", seed=3, duration=1.0, method="solve_ivp", rtol=1e-10,
-                          atol=1e-10)  # fmt: skip
+    a = ppc_marl.simulate("default", seed=3, duration=1.0, method="rk4")
+    b = ppc_marl.simulate(
+        "default", seed=3, duration=1.0, method="solve_ivp", rtol=1e-10, atol=1e-10
+    )
     assert b.scenario.gust_sigma[1] > 0
     np.testing.assert_allclose(a.t, b.t)
     np.testing.assert_allclose(a.p, b.p, atol=1e-5)
@@ -92,7 +99,7 @@ def test_solve_ivp_with_gusts_matches_rk4():
 
 def test_solve_ivp_event_stops_at_envelope_exit():
     # without control the team falls and the envelopes are left
-    a = ppc_marl.simulate("default", controller="zero", seed=1, duration=4.0, method="continuous")
+    a = ppc_marl.simulate("default", controller="zero", seed=1, duration=4.0, method="rk4")
     assert not a.metrics["envelopes_held"]
     t_exit = a.stats["first_violation_time"]
     b = ppc_marl.simulate("default", controller="zero", seed=1, duration=4.0, method="solve_ivp")
@@ -100,9 +107,67 @@ def test_solve_ivp_event_stops_at_envelope_exit():
     assert b.t[-1] < 4.0
 
 
-def test_zoh_and_continuous_differ_but_agree_at_fine_period():
+def test_adaptive_continuous_matches_tight_solve_ivp():
+    """The adaptive method at its default tolerances against scipy at 1e-10 on the
+    paper's violent start (a seed used nowhere else: other team parameters)."""
+    a = ppc_marl.simulate("paper_n4", seed=31337, duration=0.5, method="continuous")
+    b = ppc_marl.simulate(
+        "paper_n4", seed=31337, duration=0.5, method="solve_ivp", rtol=1e-10, atol=1e-10
+    )
+    np.testing.assert_array_equal(a.plant, b.plant)  # the same episode
+    assert a.metrics["envelopes_held"] and b.metrics["envelopes_held"]
+    assert not a.exits and not b.exits
+    np.testing.assert_allclose(a.t, b.t)
+    assert a.t[-1] == pytest.approx(0.5)
+    np.testing.assert_allclose(a.p, b.p, rtol=0, atol=1e-6)
+    assert a.stats["physics_steps"] > 0
+
+
+def test_adaptive_continuous_never_holds_at_a_bound():
+    r = ppc_marl.simulate("paper_n4", controller="ppc", seed=0, duration=1.0, method="continuous")
+    assert r.stats["held_p"] + r.stats["held_q"] + r.stats["held_v"] == 0
+    assert r.metrics["held_at_bound"] == 0
+    assert not r.metrics["diverged"] and not r.stats["exited"]
+    assert r.t[-1] == pytest.approx(1.0)
+    assert r.stats["physics_steps"] > 0
+
+
+@pytest.mark.parametrize("method", ["continuous", "solve_ivp"])
+def test_leaving_an_envelope_is_reported_and_ends_the_run(method):
+    """With 20 N of force PPC cannot keep paper_n4's envelopes: the run ends at the exit."""
+    scn = ppc_marl.load_scenario("paper_n4", force_max=20.0)
+    duration = 1.0
+    r = ppc_marl.simulate(scn, controller="ppc", seed=0, duration=duration, method=method)
+    m = r.metrics
+    assert not m["envelopes_held"] or not m["velocity_envelopes_held"]
+    assert r.exits
+    for e in r.exits:
+        assert 0.0 <= e["time"] <= r.t[-1] + 1e-12
+        assert e["level"] in ("p", "q", "v")
+        if e["level"] == "v":
+            assert e["edge"] is None and 0 <= e["agent"] < scn.n_agents
+        else:
+            assert e["agent"] is None and 0 <= e["edge"] < scn.n_edges
+        assert e["margin"] <= 0.0
+    first = r.exits[0]
+    assert r.t[-1] < duration
+    assert r.t[-1] == pytest.approx(first["time"], abs=1e-12)
+    assert r.stats["exited"]
+    assert np.all(np.isfinite(r.p)) and np.all(np.isfinite(r.u))
+
+
+def test_adaptive_and_solve_ivp_find_the_same_exit():
+    scn = ppc_marl.load_scenario("paper_n4", force_max=20.0)
+    a = ppc_marl.simulate(scn, seed=0, duration=1.0, method="continuous")
+    b = ppc_marl.simulate(scn, seed=0, duration=1.0, method="solve_ivp", rtol=1e-10, atol=1e-10)
+    ea, eb = a.exits[0], b.exits[0]
+    assert (ea["level"], ea["edge"], ea["agent"]) == (eb["level"], eb["edge"], eb["agent"])
+    assert ea["time"] == pytest.approx(eb["time"], abs=1e-6)
+
+
+def test_zoh_and_rk4_differ_but_agree_at_fine_period():
     scn = ppc_marl.load_scenario("default", control_period=0.005)
-    a = ppc_marl.simulate(scn, seed=2, duration=1.0, method="continuous")
+    a = ppc_marl.simulate(scn, seed=2, duration=1.0, method="rk4")
     b = ppc_marl.simulate(scn, seed=2, duration=1.0, method="zoh")
     assert np.abs(a.p - b.p).max() > 0
     # one-step hold at dt: first-order difference, small at 5 ms
@@ -193,13 +258,18 @@ def test_paper_figures_draw_every_agent_and_write_pngs(tmp_path):
     import matplotlib
 
     matplotlib.use("Agg")
-    from ppc_marl.plotting import paper_figures, plot_inputs, plot_velocity_errors
+    from ppc_marl.viz.plotting import paper_figures, plot_inputs, plot_velocity_errors
 
     roll = ppc_marl.simulate("paper_n4", duration=0.05)
     made = paper_figures(roll, tmp_path)
-    assert [p.name for p in made] == [f"fig{k}_{s}.png" for k, s in (
-        (2, "distance_errors"), (3, "orientation_errors"), (4, "distances"),
-        (5, "velocity_errors"), (6, "inputs"))]  # fmt: skip
+    figures = (
+        (2, "distance_errors"),
+        (3, "orientation_errors"),
+        (4, "distances"),
+        (5, "velocity_errors"),
+        (6, "inputs"),
+    )
+    assert [p.name for p in made] == [f"fig{k}_{s}.png" for k, s in figures]
     for p in made:
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     n = roll.scenario.n_agents

@@ -18,7 +18,8 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecCheckNan, VecEnv, VecMonitor
 
 import ppc_marl
-from ppc_marl.vec_env import SharedPolicyVecEnv
+from ppc_marl.rl.vec_env import SharedPolicyVecEnv
+from ppc_marl.task.termination import REASONS
 
 SCN = "default"
 N = 4  # agents in `default` (a chain 0-1-2-3)
@@ -83,8 +84,8 @@ def test_first_observations_are_the_parallel_envs_with_seed_s_plus_b():
     obs = venv.reset()
     for b in range(3):
         env, ref = reference_reset(s + b)
-        np.testing.assert_array_equal(obs[rows(b)], stack(ref, env.possible_agents),
-                                      err_msg=f"copy {b} (seed {s + b})")  # fmt: skip
+        want = stack(ref, env.possible_agents)
+        np.testing.assert_array_equal(obs[rows(b)], want, err_msg=f"copy {b} (seed {s + b})")
 
 
 def test_seed_then_first_reset_matches_the_parallel_env():
@@ -95,8 +96,8 @@ def test_seed_then_first_reset_matches_the_parallel_env():
     obs = venv.reset()
     for b in range(2):
         env, ref = reference_reset(s + b)
-        np.testing.assert_array_equal(obs[rows(b)], stack(ref, env.possible_agents),
-                                      err_msg=f"copy {b} (seed {s + b})")  # fmt: skip
+        want = stack(ref, env.possible_agents)
+        np.testing.assert_array_equal(obs[rows(b)], want, err_msg=f"copy {b} (seed {s + b})")
 
 
 def test_whole_episode_under_ppc_equals_the_parallel_env():
@@ -133,14 +134,15 @@ def test_whole_episode_under_ppc_equals_the_parallel_env():
             ended = any(te.values()) or any(tr.values())
             assert bool(dones[rows(b)].all()) == ended, f"step {k}, copy {b}"
             assert bool(dones[rows(b)].any()) == ended, f"step {k}, copy {b}"
-            np.testing.assert_allclose(rew[rows(b)], [r[a] for a in agents], rtol=1e-6,
-                                       atol=1e-6, err_msg=f"step {k}, copy {b}")  # fmt: skip
+            want_r = [r[a] for a in agents]
+            msg = f"step {k}, copy {b}"
+            np.testing.assert_allclose(rew[rows(b)], want_r, rtol=1e-6, atol=1e-6, err_msg=msg)
             if ended:
                 term = np.stack([infos[b * N + i]["terminal_observation"] for i in range(N)])
                 np.testing.assert_array_equal(term, ref, err_msg=f"step {k}, copy {b}")
+                time_limit = any(tr.values()) and not any(te.values())
                 for i in range(N):
-                    assert infos[b * N + i]["TimeLimit.truncated"] == (
-                        any(tr.values()) and not any(te.values()))  # fmt: skip
+                    assert infos[b * N + i]["TimeLimit.truncated"] == time_limit
                 assert (time_of(venv, obs[rows(b)]) == 0).all()
             else:
                 np.testing.assert_array_equal(obs[rows(b)], ref, err_msg=f"step {k}, copy {b}")
@@ -150,8 +152,10 @@ def test_whole_episode_under_ppc_equals_the_parallel_env():
     assert k == max_cycles
 
 
-@pytest.mark.parametrize("terminate_on", [("collision", "connectivity", "singularity",
-                                           "envelope"), ("envelope",), ()])  # fmt: skip
+ALL_REASONS = ("collision", "connectivity", "singularity", "envelope")
+
+
+@pytest.mark.parametrize("terminate_on", [ALL_REASONS, ("envelope",), ()])
 def test_random_episodes_and_autoresets_equal_the_parallel_envs(terminate_on):
     """Many short episodes per copy under random actions: every step's observations,
     rewards, costs, ends and reasons equal the single env's, whose unseeded ``reset()``
@@ -177,11 +181,11 @@ def test_random_episodes_and_autoresets_equal_the_parallel_envs(terminate_on):
             ended = any(te.values()) or any(tr.values())
             msg = f"step {k}, copy {b}"
             assert bool(dones[rows(b)].all()) == ended, msg
-            np.testing.assert_allclose(rew[rows(b)], [r[ag] for ag in agents], rtol=1e-6,
-                                       atol=1e-6, err_msg=msg)  # fmt: skip
+            want_r = [r[ag] for ag in agents]
+            np.testing.assert_allclose(rew[rows(b)], want_r, rtol=1e-6, atol=1e-6, err_msg=msg)
             np.testing.assert_array_equal(venv.last_costs[b], [info[ag]["cost"] for ag in agents])
-            np.testing.assert_array_equal(venv.last_saturated[b],
-                                          [info[ag]["saturated"] for ag in agents])  # fmt: skip
+            want_sat = [info[ag]["saturated"] for ag in agents]
+            np.testing.assert_array_equal(venv.last_saturated[b], want_sat)
             assert venv.last_reasons[b] == info["agent_0"]["termination_reason"], msg
             if ended:
                 ends += 1
@@ -194,12 +198,14 @@ def test_random_episodes_and_autoresets_equal_the_parallel_envs(terminate_on):
     assert ends >= 2 * b_n, ends  # several autoresets per copy were exercised
 
 
+OPTIONS = {"observe_position": True, "team_reward": True, "obs_dtype": np.float64}
+
+
 @pytest.mark.parametrize(
     ("name", "options"),
-    [("paper_n4", {}), ("star_n5", {}),
-     ("default", {"observe_position": True, "team_reward": True, "obs_dtype": np.float64})],
+    [("paper_n4", {}), ("star_n5", {}), ("default", OPTIONS)],
     ids=["paper_n4", "star_n5", "default_position_team_float64"],
-)  # fmt: skip
+)
 def test_other_scenarios_step_and_autoreset_as_the_parallel_env(name, options):
     """A scenario with a given formation (paper_n4), one with degree-4 slots (star_n5)
     and the other observation/reward options: observations, rewards and ends over
@@ -223,8 +229,8 @@ def test_other_scenarios_step_and_autoreset_as_the_parallel_env(name, options):
             o, r, te, tr, _ = env.step({ag: a[b * n + i] for i, ag in enumerate(agents)})
             ended = any(te.values()) or any(tr.values())
             assert bool(dones[b * n : (b + 1) * n].all()) == ended, (k, b)
-            np.testing.assert_allclose(rew[b * n : (b + 1) * n], [r[ag] for ag in agents],
-                                       rtol=1e-6, atol=1e-6)  # fmt: skip
+            want_r = [r[ag] for ag in agents]
+            np.testing.assert_allclose(rew[b * n : (b + 1) * n], want_r, rtol=1e-6, atol=1e-6)
             if ended:
                 o, _ = env.reset()
             np.testing.assert_array_equal(obs[b * n : (b + 1) * n], stack(o, agents))
@@ -261,13 +267,13 @@ def _run_with_tear(s: int, tear_copy: int | None, steps: int, autoreset: bool = 
     venv.seed(s)
     obs = venv.reset()
     pol = ppc_marl.PPCPolicy(venv)
-    out = [(obs, None, None, None, venv.sim.x.copy())]
+    out = [(obs, None, None, None, venv.engine.state.x.copy())]
     for _ in range(steps):
         a, _ = pol.predict(obs)
         if tear_copy is not None:
             a[rows(tear_copy)] = TEAR
         obs, rew, dones, infos = venv.step(a)
-        out.append((obs, rew, dones, infos, venv.sim.x.copy()))
+        out.append((obs, rew, dones, infos, venv.engine.state.x.copy()))
     return venv, out
 
 
@@ -307,16 +313,16 @@ def test_autoreset_of_one_finished_copy():
     assert (time_of(venv, obs[: torn * N]) > 0).all()
     # ... and the copy goes on: the next step is at time one control period
     nxt = run[end + 1][0]
-    np.testing.assert_allclose(time_of(venv, nxt[rows(torn)]),
-                               venv.scenario.control_period, rtol=1e-6)  # fmt: skip
+    period = venv.scenario.control_period
+    np.testing.assert_allclose(time_of(venv, nxt[rows(torn)]), period, rtol=1e-6)
 
     # the other copies are exactly those of a run in which nobody was torn
     _, calm = _run_with_tear(s, None, steps)
     others = [b for b in range(3) if b != torn]
     for k in range(steps + 1):
         for b in others:
-            np.testing.assert_array_equal(run[k][0][rows(b)], calm[k][0][rows(b)],
-                                          err_msg=f"step {k}, copy {b}")  # fmt: skip
+            msg = f"step {k}, copy {b}"
+            np.testing.assert_array_equal(run[k][0][rows(b)], calm[k][0][rows(b)], err_msg=msg)
             if k:
                 np.testing.assert_array_equal(run[k][1][rows(b)], calm[k][1][rows(b)])
 
@@ -333,8 +339,8 @@ def test_truncation_at_max_cycles():
     for e in range(2 * N):
         assert infos[e]["TimeLimit.truncated"] is True
         assert np.isfinite(infos[e]["terminal_observation"]).all()
-        np.testing.assert_allclose(infos[e]["terminal_observation"][venv.layout.own["time"]],
-                                   5 * venv.scenario.control_period, rtol=1e-6)  # fmt: skip
+        t_end = infos[e]["terminal_observation"][venv.layout.own["time"]]
+        np.testing.assert_allclose(t_end, 5 * venv.scenario.control_period, rtol=1e-6)
     assert (time_of(venv, obs) == 0).all()
 
 
@@ -381,8 +387,16 @@ def test_vec_check_nan_and_vec_monitor_over_random_episodes():
 
 def test_ppo_learns_on_the_vec_env():
     venv = SharedPolicyVecEnv(SCN, n_copies=2, seed=0, max_cycles=20)
-    model = PPO("MlpPolicy", venv, n_steps=8, batch_size=32, n_epochs=1, seed=0, device="cpu",
-                policy_kwargs={"net_arch": [16, 16]})  # fmt: skip
+    model = PPO(
+        "MlpPolicy",
+        venv,
+        n_steps=8,
+        batch_size=32,
+        n_epochs=1,
+        seed=0,
+        device="cpu",
+        policy_kwargs={"net_arch": [16, 16]},
+    )
     model.learn(64)
     assert model.num_timesteps >= 64
     a, _ = model.predict(venv.reset(), deterministic=True)
@@ -395,13 +409,13 @@ def test_bad_actions_raise_and_leave_the_state_unchanged():
     clean = SharedPolicyVecEnv(SCN, n_copies=2, seed=1)
     obs = venv.reset()
     clean.reset()
-    x0 = venv.sim.x.copy()
+    x0 = venv.engine.state.x.copy()
     good = np.zeros((venv.num_envs, 6), np.float32)
     with pytest.raises(ValueError, match=r"shape"):
         venv.step(np.zeros((venv.num_envs, 5), np.float32))
     with pytest.raises(ValueError, match=r"shape"):
         venv.step(np.zeros((venv.num_envs - 1, 6), np.float32))
-    np.testing.assert_array_equal(venv.sim.x, x0)
+    np.testing.assert_array_equal(venv.engine.state.x, x0)
     for e, val in ((6, np.nan), (1, np.inf)):
         bad = good.copy()
         bad[e, 2] = val
@@ -409,8 +423,8 @@ def test_bad_actions_raise_and_leave_the_state_unchanged():
             venv.step(bad)
         msg = str(exc.value)
         assert f"entry {e}" in msg and f"copy {e // N}" in msg and f"agent_{e % N}" in msg
-        np.testing.assert_array_equal(venv.sim.x, x0)
-    np.testing.assert_array_equal(venv.sim.periods, 0)
+        np.testing.assert_array_equal(venv.engine.state.x, x0)
+    np.testing.assert_array_equal(venv.engine.state.periods, 0)
     # nothing half-applied: the next valid step equals a clean env's
     o1, r1, d1, _ = venv.step(good)
     o2, r2, d2, _ = clean.step(good)
@@ -454,3 +468,159 @@ def test_unseeded_reset_continues_each_copys_stream_like_the_single_env():
         np.testing.assert_array_equal(obs[4:8], np.stack([obs1[a] for a in env.possible_agents]))
         obs, *_ = venv.step(pol.predict(obs)[0])
         obs1, *_ = env.step(pol1.act(obs1))
+
+
+# ---------------------------------------------------------------------------- action dtypes
+@pytest.mark.parametrize("dtype", [np.float16, np.float32, np.longdouble, np.int64])
+def test_actions_of_any_real_dtype_equal_their_float64_values(dtype):
+    rng = np.random.default_rng(2)
+    venv = ppc_marl.FormationBatchEnv(SCN, n_copies=2, seed=4)
+    ref = ppc_marl.FormationBatchEnv(SCN, n_copies=2, seed=4)
+    venv.reset()
+    ref.reset()
+    for k in range(6):
+        a = rng.uniform(-1.3, 1.3, (venv.num_envs, 6)).astype(dtype)  # some saturate
+        got, want = venv.step(a), ref.step(a.astype(np.float64))
+        for x, y in zip(got[:3], want[:3], strict=True):
+            np.testing.assert_array_equal(x, y, err_msg=f"step {k}")
+        np.testing.assert_array_equal(venv.last_u, ref.last_u)
+        np.testing.assert_array_equal(venv.engine.state.x, ref.engine.state.x)
+
+
+# ---------------------------------------------------------------------------- step_async
+def test_step_async_before_reset_raises():
+    venv = ppc_marl.FormationBatchEnv(SCN, n_copies=2, seed=0)
+    with pytest.raises(RuntimeError, match="reset"):
+        venv.step_async(np.zeros((venv.num_envs, 6), np.float32))
+    with pytest.raises(RuntimeError, match="reset"):
+        venv.step(np.zeros((venv.num_envs, 6), np.float32))
+    with pytest.raises(RuntimeError):
+        venv.step_wait()
+    # and the env is still fine: the first reset is the seeded one
+    obs = venv.reset()
+    for b in range(2):
+        env, ref = reference_reset(b)
+        np.testing.assert_array_equal(obs[rows(b)], stack(ref, env.possible_agents))
+
+
+def test_reset_discards_a_pending_step_async():
+    venv = ppc_marl.FormationBatchEnv(SCN, n_copies=2, seed=6)
+    twin = ppc_marl.FormationBatchEnv(SCN, n_copies=2, seed=6)
+    venv.reset()
+    twin.reset()
+    pending = np.full((venv.num_envs, 6), 0.9, np.float32)
+    venv.step_async(pending)
+    obs = venv.reset()
+    np.testing.assert_array_equal(obs, twin.reset())
+    with pytest.raises(RuntimeError):
+        venv.step_wait()  # nothing pending anymore
+    # the next step is the given one, from the new episodes' start
+    a = np.random.default_rng(0).uniform(-0.5, 0.5, (venv.num_envs, 6)).astype(np.float32)
+    for x, y in zip(venv.step(a)[:3], twin.step(a)[:3], strict=True):
+        np.testing.assert_array_equal(x, y)
+    np.testing.assert_array_equal(venv.engine.state.x, twin.engine.state.x)
+
+
+# ---------------------------------------------------------------------------- set_attr
+def test_set_attr_max_cycles_is_honoured_and_nothing_else_is_settable():
+    venv = SharedPolicyVecEnv(SCN, n_copies=2, seed=0)
+    venv.set_attr("max_cycles", 3)
+    assert venv.max_cycles == 3
+    assert venv.get_attr("max_cycles") == [3] * venv.num_envs
+    obs = venv.reset()
+    pol = ppc_marl.PPCPolicy(venv)
+    for episode in range(2):  # every episode, autoresets included
+        for k in range(1, 4):
+            obs, _, dones, infos = venv.step(pol.predict(obs)[0])
+            assert dones.all() == (k == 3) and dones.any() == (k == 3), (episode, k)
+        for e in range(venv.num_envs):
+            assert infos[e]["TimeLimit.truncated"] is True
+            t_end = infos[e]["terminal_observation"][venv.layout.own["time"]]
+            np.testing.assert_allclose(t_end, 3 * venv.scenario.control_period, rtol=1e-6)
+        assert (time_of(venv, obs) == 0).all()
+    with pytest.raises(ValueError, match="max_cycles"):
+        venv.set_attr("max_cycles", 0)
+    for name, value in (("render_mode", "human"), ("scenario", None), ("foo", 1)):
+        with pytest.raises(AttributeError, match=name):
+            venv.set_attr(name, value)
+    assert venv.max_cycles == 3 and venv.render_mode is None
+    assert not hasattr(venv, "foo")
+
+
+# ---------------------------------------------------------------------------- divergence
+UNBOUNDED = {"force_max": float("inf"), "torque_max": float("inf")}
+
+
+def _degrees(scn) -> np.ndarray:
+    return np.array([len(scn.graph.neighbours(i)) for i in range(scn.n_agents)])
+
+
+@pytest.mark.parametrize("autoreset", [True, False])
+def test_a_diverged_copy_ends_alone_as_a_failure(autoreset):
+    """Actions of 1e200 N on unbounded actuators make copy 1's state overflow at step 3:
+    that copy ends "diverged" (every edge flagged, cost >= 1, the single env's rewards,
+    zero terminal observations), the other copies are exactly an undisturbed run's."""
+    s, b_n, torn, k_div, steps = 3, 3, 1, 3, 8
+    kw = {"autoreset": autoreset, **UNBOUNDED}
+    venv = ppc_marl.FormationBatchEnv(SCN, n_copies=b_n, seed=s, **kw)
+    calm = ppc_marl.FormationBatchEnv(SCN, n_copies=b_n, seed=s, **kw)
+    env, o = reference_reset(s + torn, **UNBOUNDED)
+    agents = env.possible_agents
+    obs = venv.reset()
+    calm.reset()
+    np.testing.assert_array_equal(obs[rows(torn)], stack(o, agents))
+    others = [b for b in range(b_n) if b != torn]
+    deg = _degrees(venv.scenario)
+    rng = np.random.default_rng(5)
+    for k in range(1, steps + 1):
+        a = rng.uniform(-3.0, 3.0, (venv.num_envs, 6))  # [N, N m]: a gentle push
+        bad = a.copy()
+        if k == k_div:
+            bad[rows(torn)] = 1e200
+        obs, rew, dones, infos = venv.step(bad)
+        c_obs, c_rew, c_dones, _ = calm.step(a)
+        msg = f"step {k}"
+        bad_copies = sorted({int(e) // N for e in np.flatnonzero(~np.isfinite(obs).all(axis=1))})
+        assert not bad_copies, f"{msg}: non-finite observations of copies {bad_copies}"
+        assert np.isfinite(rew).all(), msg
+        for b in others:
+            np.testing.assert_array_equal(obs[rows(b)], c_obs[rows(b)], err_msg=msg)
+            np.testing.assert_array_equal(rew[rows(b)], c_rew[rows(b)], err_msg=msg)
+            np.testing.assert_array_equal(dones[rows(b)], c_dones[rows(b)], err_msg=msg)
+            np.testing.assert_array_equal(venv.engine.state.x[b], calm.engine.state.x[b])
+            assert venv.last_reasons[b] is None
+        if k < k_div:
+            o, r, _, _, _ = env.step({ag: bad[torn * N + i] for i, ag in enumerate(agents)})
+            np.testing.assert_array_equal(obs[rows(torn)], stack(o, agents), err_msg=msg)
+        elif k == k_div:
+            o, r, te, _, info = env.step({ag: bad[torn * N + i] for i, ag in enumerate(agents)})
+            assert info["agent_0"]["termination_reason"] == "diverged" and all(te.values())
+            assert dones[rows(torn)].all()
+            assert venv.last_reasons[torn] == "diverged"
+            assert venv.last_reason_codes[torn] == REASONS.index("diverged")
+            assert venv.last_terminated[torn] and venv.last_done[torn]
+            np.testing.assert_array_equal(venv.last_flags[torn], 1.0)  # every edge, every flag
+            np.testing.assert_array_equal(venv.last_costs[torn], 3 * deg)
+            assert (venv.last_costs[torn] >= 1).all()
+            np.testing.assert_array_equal(rew[rows(torn)], np.float32([r[ag] for ag in agents]))
+            for i, ag in enumerate(agents):
+                info_e = infos[torn * N + i]
+                assert info_e["termination_reason"] == "diverged"
+                assert info_e["TimeLimit.truncated"] is False
+                assert info_e["cost"] == info[ag]["cost"] == 3 * deg[i]
+                np.testing.assert_array_equal(info_e["terminal_observation"], 0.0)
+                np.testing.assert_array_equal(info_e["terminal_observation"], o[ag])
+            if autoreset:  # a new episode, continuing the copy's stream
+                o, _ = env.reset()
+                np.testing.assert_array_equal(obs[rows(torn)], stack(o, agents))
+                assert (time_of(venv, obs[rows(torn)]) == 0).all()
+            else:
+                np.testing.assert_array_equal(obs[rows(torn)], 0.0)
+        elif autoreset:
+            o, r, _, _, _ = env.step({ag: bad[torn * N + i] for i, ag in enumerate(agents)})
+            assert not dones[rows(torn)].any(), msg
+            np.testing.assert_array_equal(obs[rows(torn)], stack(o, agents), err_msg=msg)
+        else:  # frozen: still done, zero reward, the (zero) terminal observation
+            assert dones[rows(torn)].all(), msg
+            np.testing.assert_array_equal(rew[rows(torn)], 0.0, err_msg=msg)
+            np.testing.assert_array_equal(obs[rows(torn)], 0.0, err_msg=msg)

@@ -169,7 +169,10 @@ def margin(ns, view, t, params, i, mem) -> float:
     a = params.agent
     for c in range(6):
         rho_v = rho_exp(t, mem[c], a[i, A_RHO_INF + c], a[i, A_L_V])
-        m = min(m, 1.0 - abs(view.own[L_VEL + c] - vdes[c]) / rho_v)
+        mc = 1.0 - abs(view.own[L_VEL + c] - vdes[c]) / rho_v
+        if not (mc == mc):  # a non-finite error is no margin at all
+            return -math.inf
+        m = min(m, mc)
     return m
 
 

@@ -85,6 +85,7 @@ class FormationBatchEnv:
         self.scenario = scn = t.scenario
         self.layout = t.layout
         self.action_scale = t.action_scale
+        self.action_scale_is_limit = t.action_scale_is_limit
         self.possible_agents = t.possible_agents
         self.render_mode = t.render_mode
         self.n_copies = b = int(n_copies)
@@ -132,11 +133,6 @@ class FormationBatchEnv:
         v = _positive_int("max_cycles", value)
         self.engine.task = self.engine.task._replace(max_cycles=v)
         self.template.max_cycles = v
-
-    @property
-    def sim(self):
-        """The copies' records (``state``, ``plant``, ``monitor``): the engine."""
-        return self.engine
 
     # ------------------------------------------------------------------ VecEnv API
     def seed(self, seed: int | None = None):

@@ -177,7 +177,9 @@ def step_range(
     period = setup.physics.substeps * setup.physics.dt
     for b in range(lo, hi):
         _clear(b, out)
-        if frozen[b]:
+        if frozen[b] and batch.monitor.counts[b, Count.DIVERGED] > 0:
+            fill2(out.obs[b], 0.0)  # as at its last step: the state itself is not finite
+        elif frozen[b]:
             observe_state(
                 batch.state.x[b],
                 batch.state.periods[b] * period,

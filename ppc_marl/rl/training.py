@@ -80,7 +80,7 @@ def make_train_env(
 ):
     """The training environment of ``algo`` with a monitor CSV in ``run_dir`` (``append``:
     continue an existing monitor file)."""
-    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.monitor import Monitor, ResultsWriter
     from stable_baselines3.common.vec_env import VecMonitor
 
     env_kw = {k: cfg[k] for k in _ENV_KEYS if k in cfg and k != "n_copies"}
@@ -92,7 +92,13 @@ def make_train_env(
     from .vec_env import SharedPolicyVecEnv
 
     venv = SharedPolicyVecEnv(scenario, n_copies=int(cfg.get("n_copies", 32)), seed=seed, **env_kw)
-    venv = VecMonitor(venv, str(run_dir / "monitor.csv"), override_existing=not append)
+    venv = VecMonitor(venv)
+    # VecMonitor has no append mode: its writer, made as VecMonitor makes it, but appending
+    venv.results_writer = ResultsWriter(
+        str(run_dir / "monitor.csv"),
+        header={"t_start": venv.t_start, "env_id": "None"},
+        override_existing=not append,
+    )
     if algo == "residual_ppo":
         from .residual import ResidualVecEnv
 

@@ -54,8 +54,14 @@ def rollout_metrics(roll) -> dict:
     u_abs = np.abs(roll.u[np.all(np.isfinite(roll.u), axis=(1, 2))])
     evals = max(st["controller_evaluations"], 1)
     out = {
-        "envelopes_held": bool(st["violation_steps"] == 0 and not st["diverged"]),
-        "velocity_envelopes_held": bool(st["velocity_violation_steps"] == 0),
+        "envelopes_held": bool(
+            st["violation_steps"] == 0
+            and not st["diverged"]
+            and not any(e["level"] in ("p", "q") for e in roll.exits)
+        ),
+        "velocity_envelopes_held": bool(
+            st["velocity_violation_steps"] == 0 and not any(e["level"] == "v" for e in roll.exits)
+        ),
         "min_margin_p": float(mp.min()),
         "min_margin_q": float(mq.min()),
         "min_margin_v": float(mv.min()),

@@ -361,4 +361,9 @@ def simulate(
         )
         keep = np.isfinite(rec.t[:, 0])
         ts, xs, us = rec.t[keep, 0], rec.x[keep, 0], rec.u[keep, 0]
-    return _assemble(sim, ts, xs, us, ctrl.name, method, seed)
+    roll = _assemble(sim, ts, xs, us, ctrl.name, method, seed)
+    if method in ("continuous", "solve_ivp"):
+        default = (DEFAULT_RTOL, DEFAULT_ATOL) if method == "continuous" else (1e-8, 1e-8)
+        roll.metrics["rtol"] = float(rtol or default[0])
+        roll.metrics["atol"] = float(atol or default[1])
+    return roll

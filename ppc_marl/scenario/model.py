@@ -88,6 +88,10 @@ SECTIONS: dict[str, tuple[str, ...]] = {
 }
 FIELD_SECTION = {f: s for s, fs in SECTIONS.items() for f in fs}
 TOPOLOGIES = ("sensing", "chain", "star", "random")
+#: Largest magnitude of an initial state's component (p [m], q [rad], v [m/s], omega
+#: [rad/s]): beyond it the state is no rigid-body formation, and float32 observations
+#: of it would overflow.
+INITIAL_BOUNDS = {"p": 1e6, "q": 1e3, "v": 1e4, "omega": 1e4}
 
 
 def _as_float(name: str, value, *, positive=False, nonneg=False, finite=True) -> float:
@@ -104,11 +108,23 @@ def _as_float(name: str, value, *, positive=False, nonneg=False, finite=True) ->
     return v
 
 
+def _has_text(value) -> bool:
+    """A string anywhere in ``value`` (numpy would turn ``"0"`` into 0.0 silently)."""
+    if isinstance(value, (str, bytes)):
+        return True
+    if isinstance(value, (list, tuple)):
+        return any(_has_text(v) for v in value)
+    return (
+        isinstance(value, np.ndarray)
+        and value.dtype.kind in "SUO"
+        and value.size > 0
+        and (value.dtype.kind != "O" or any(_has_text(v) for v in value.ravel().tolist()))
+    )
+
+
 def _float_array(name: str, value) -> np.ndarray:
     """``value`` as a float array, or a ValueError naming the field."""
-    if isinstance(value, (str, bytes)) or (
-        isinstance(value, (list, tuple)) and any(isinstance(v, (str, bytes)) for v in value)
-    ):
+    if _has_text(value):
         raise ValueError(f"{name} must be numeric, got {value!r}")
     try:
         return np.asarray(value, dtype=float)
@@ -605,6 +621,14 @@ class Scenario:
                 raise ValueError(f"initial {name} must have shape ({n}, 3), got {a.shape}")
             if not np.all(np.isfinite(a)):
                 raise ValueError(f"initial {name} has a non-finite value")
+            bound = INITIAL_BOUNDS[name]
+            big = np.flatnonzero(np.abs(a).max(axis=1) > bound)
+            if len(big):
+                i = int(big[0])
+                raise ValueError(
+                    f"agent_{i}: initial {name} = {a[i].tolist()} is beyond the physical range "
+                    f"|{name}| <= {bound:g} (per component)"
+                )
         theta_max = math.pi / 2 - self.singularity_margin
         bad = np.flatnonzero(np.abs(init.q[:, 1]) >= theta_max)
         if len(bad):

@@ -62,6 +62,7 @@ from .work import NOISE, U0, X1, XS, Method, U, make_work
 __all__ = [
     "saturate",
     "count_evaluation",
+    "count_saturated",
     "draw_gust",
     "held_period",
     "held_step",
@@ -121,9 +122,15 @@ def saturate(u, u_max) -> int:
 @kernel(inline=True)
 def count_evaluation(u, held, u_max, counts) -> None:
     """Saturate one evaluation's ``u`` (N, 6) in place and count it in one copy's
-    ``counts``: its clipped components and the errors its law held at a bound
-    (``held`` (3,): distance, orientation, own)."""
-    nsat = saturate(u, u_max)
+    ``counts`` (:func:`count_saturated`)."""
+    count_saturated(saturate(u, u_max), held, counts)
+
+
+@kernel(inline=True)
+def count_saturated(nsat, held, counts) -> None:
+    """Count one controller evaluation in one copy's ``counts``: its ``nsat`` clipped
+    components and the errors its law held at a bound (``held`` (3,): distance,
+    orientation, own)."""
     counts[Count.SAT_COMPONENTS] += nsat
     counts[Count.EVALS] += 1
     if nsat > 0:
@@ -283,11 +290,12 @@ def _zoh_period(b, t0, law, own, batch, setup, w) -> bool:
 
 
 @kernel(internal=True)
-def _stage(x, t, st, b, law, batch, setup, w) -> None:
+def _stage(x, t, st, b, law, batch, setup, w) -> int:
     """Stage ``st`` of the closed loop at ``(x, t)``: the law, saturated, then
-    ``w.stage[st] = f(x, u, t)``; ``w.held[0]`` holds the stage's holds."""
+    ``w.stage[st] = f(x, u, t)``; ``w.held[0]`` holds the stage's holds. Returns the
+    number of clipped components."""
     team_act(x, t, law.params, law.mem[b], setup, w)
-    saturate(w.act[U], setup.physics.u_max)
+    nsat = saturate(w.act[U], setup.physics.u_max)
     plant = batch.plant[b]
     sinusoid_factors(plant, t, w.amp[st])
     rhs_with_euler(
@@ -300,6 +308,7 @@ def _stage(x, t, st, b, law, batch, setup, w) -> None:
         setup.physics.gravity,
         w.stage[st],
     )
+    return nsat
 
 
 @kernel(internal=True)
@@ -319,8 +328,8 @@ def _rk4_period(b, t0, law, own, batch, setup, w) -> bool:
                 for i in range(x.shape[0]):
                     for c in range(NX):
                         xs[i, c] = x[i, c] + h * k[st - 1, i, c]
-            _stage(x if st == 0 else xs, t + h, st, b, law, batch, setup, w)
-            count_evaluation(w.act[U], w.held[0], physics.u_max, counts)
+            nsat = _stage(x if st == 0 else xs, t + h, st, b, law, batch, setup, w)
+            count_saturated(nsat, w.held[0], counts)
             if st == 0:
                 _add_u2(w.act[U], dt, counts)
         counts[Count.RHS_EVALS] += 4
@@ -415,17 +424,24 @@ def _declare_exit(t, b, own_m, setup, monitor, w) -> None:
     c[Count.EXITED] = 1.0
 
 
+@kernel(inline=True)
+def _clear_holds(row) -> None:
+    """Zero the hold counts (columns 0-2) of a ``Work.held`` row."""
+    for c in range(3):
+        row[c] = 0.0
+
+
 @kernel(internal=True)
 def _dp_stages(x, t, h, first, stop_at_hold, b, law, batch, setup, w) -> int:
     """Dormand-Prince stages ``first .. 6`` of a step of size ``h`` from ``(x, t)`` into
-    ``w.stage`` (stage 0's action into ``w.act[U0]``); ``w.held[1]`` adds their holds.
-    Returns the first stage that needed a hold (-1: none); ``stop_at_hold`` skips the
-    remaining stages then."""
+    ``w.stage`` (stage 0's action into ``w.act[U0]``, its clipped-component count into
+    ``w.held[1, 3]``); ``w.held[1, :3]`` adds their holds. Returns the first stage that
+    needed a hold (-1: none); ``stop_at_hold`` skips the remaining stages then."""
     held_at = -1
     counts = batch.monitor.counts[b]
     for st in range(first, 7):
         if st == 0:
-            _stage(x, t, 0, b, law, batch, setup, w)
+            w.held[1, 3] = _stage(x, t, 0, b, law, batch, setup, w)
             copy2(w.act[U0], w.act[U])
         else:
             _combine(w.stage[XS], x, h, w.stage, _A[st - 1], st)
@@ -460,7 +476,7 @@ def _adaptive_period(b, t0, h, law, batch, setup, plan, w):
         last = h >= t_end - t
         at_floor = h <= plan.h_min
         if not have_k1:
-            fill1(w.held[1], 0.0)
+            _clear_holds(w.held[1])
         held_at = _dp_stages(x, t, h, 1 if have_k1 else 0, not at_floor, b, law, batch, setup, w)
         exited = held_at >= 0
         if not exited or not plan.stop_on_exit:
@@ -471,7 +487,7 @@ def _adaptive_period(b, t0, h, law, batch, setup, plan, w):
         if exited and not at_floor:
             counts[Count.DOMAIN_REJECTED] += 1
             have_k1 = held_at != 0  # stage 1 at (x, t) does not depend on h
-            fill1(w.held[1], 0.0)
+            _clear_holds(w.held[1])
             h = max(_DOMAIN_SHRINK * h, plan.h_min)
             fac_max = 1.0
             continue
@@ -492,13 +508,13 @@ def _adaptive_period(b, t0, h, law, batch, setup, plan, w):
             )
             fac_max = 1.0
             have_k1 = True
-            fill1(w.held[1], 0.0)
+            _clear_holds(w.held[1])
             continue
         # accepted; the action at the step's start counts as the step's evaluation
         copy2(w.act[U], w.act[U0])
         if not exited:
-            fill1(w.held[1], 0.0)
-        count_evaluation(w.act[U], w.held[1], physics.u_max, counts)
+            _clear_holds(w.held[1])
+        count_saturated(int(w.held[1, 3]), w.held[1], counts)
         _add_u2(w.act[U0], h, counts)
         copy2(x, x1)
         t = t_end if last else t + h

@@ -79,7 +79,8 @@ class Work(NamedTuple):
     euler: np.ndarray  # (N, 3) ZYX angles of the last evaluated state
     err: np.ndarray  # (M, EDGE_ERR.width) edge errors and envelopes of the last evaluated state
     amp: np.ndarray  # (ADAPTIVE_STAGES, N) sinusoid factors at the stage times
-    held: np.ndarray  # (2, 3) holds (distance, orientation, own): one evaluation; a step's sum
+    held: np.ndarray  # (2, 4) holds (distance, orientation, own): one evaluation; a step's
+    #                   sum, and in row 1 column 3 the clipped components of its first stage
     local: LocalView
 
 
@@ -93,7 +94,7 @@ def make_work(n: int, m: int, kmax: int) -> Work:
         np.zeros((n, 3)),
         np.zeros((m, _ERR_W)),
         np.zeros((ADAPTIVE_STAGES, n)),
-        np.zeros((2, 3)),
+        np.zeros((2, 4)),
         local,
     )
 
@@ -107,6 +108,6 @@ def new_work(n: int, m: int, kmax: int) -> Work:
         np.zeros((n, 3)),
         np.zeros((m, _ERR_W)),
         np.zeros((ADAPTIVE_STAGES, n)),
-        np.zeros((2, 3)),
+        np.zeros((2, 4)),
         LocalView(np.zeros((k, _SLOT_W)), np.zeros(_OWN_W)),
     )
