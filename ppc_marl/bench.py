@@ -1,10 +1,14 @@
-"""``ppc-marl bench``: speed and memory of the hot paths, printed as a table and as JSON.
+"""``ppc-marl bench``: speed, compile time and memory, printed as a table and as JSON.
 
-Each figure is the best of a few repetitions after a warm-up (compile excluded),
-except the compile rows, which run in fresh subprocesses with an empty and then a warm
-numba cache. Peers (PettingZoo MPE2, VMAS) are measured in fresh subprocesses of the same
-run when installed (they are never dependencies), in windows alternating with ours;
-each side keeps its best window. Memory is each process's peak RSS.
+Every figure is measured in a fresh subprocess, ours and the peers' alike (PettingZoo
+MPE2, VMAS on the CPU; never dependencies, skipped when absent), in windows that
+alternate between the two sides of a comparison, best window of each side kept: slow
+phases of a shared machine then hit both. Both sides of a throughput comparison act
+with fixed uniform random actions, drawn once before the timed window.
+
+Compile rows run in fresh processes with an empty kernel cache (a temporary
+``PPC_MARL_CACHE_DIR``), then again with the cache that run left. Memory is each
+process's peak resident set (VmHWM).
 """
 
 from __future__ import annotations
@@ -38,53 +42,14 @@ def _machine() -> dict:
     }
 
 
-def _best(fn, repeat: int) -> float:
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+# ---------------------------------------------------------------------- measurements
+# (each runs in its own fresh process, see _child)
+def parallel_env_rate(seconds: float) -> float:
+    """ParallelEnv ``default``, PPC acting from observations: env-steps/s."""
+    import ppc_marl
 
-
-_FIRST_USE = {
-    "simulate": "ppc_marl.simulate('paper_n4', duration=0.002)",
-    "vec_env": (
-        "v = ppc_marl.SharedPolicyVecEnv('default', n_copies=4, seed=0); v.reset(); "
-        "v.step(np.zeros((v.num_envs, 6), np.float32))"
-    ),
-}
-
-
-def _compile_times() -> dict:
-    """First use (import + compile or cache load + a tiny run) in fresh processes, with an
-    empty numba cache and then with the cache that run left."""
-    out = {}
-    with tempfile.TemporaryDirectory() as cache:
-        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
-        for what, call in _FIRST_USE.items():
-            code = (
-                "import time; t=time.perf_counter(); import numpy as np, ppc_marl; "
-                f"{call}; print(time.perf_counter()-t)"
-            )
-            for label in ("cold_cache_s", "warm_cache_s"):
-                res = subprocess.run(
-                    [sys.executable, "-c", code],
-                    env=env,
-                    capture_output=True,
-                    text=True,
-                    check=True,
-                )
-                out[f"{what}_{label}"] = float(res.stdout.strip().splitlines()[-1])
-    return out
-
-
-def _env_steps_per_s(seconds: float) -> float:
-    from .environments.parallel import parallel_env
-    from .policies import PPCPolicy
-
-    env = parallel_env("default")
-    pol = PPCPolicy(env)
+    env = ppc_marl.parallel_env("default")
+    pol = ppc_marl.PPCPolicy(env)
     obs, _ = env.reset(seed=0)
     for _ in range(50):
         obs, *_ = env.step(pol.act(obs))
@@ -97,8 +62,9 @@ def _env_steps_per_s(seconds: float) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def _mpe2_steps_per_s(seconds: float) -> float | None:
-    try:  # MPE2 ships simple_spread_v3 or, since 0.0.2 / 1.x, simple_spread_v4
+def mpe2_rate(seconds: float) -> float | None:
+    """PettingZoo MPE2 ``simple_spread`` N=3, random actions: env-steps/s."""
+    try:  # MPE2 ships simple_spread_v3 or (newer) simple_spread_v4
         from mpe2 import simple_spread_v4 as simple_spread
     except ImportError:
         try:
@@ -117,30 +83,27 @@ def _mpe2_steps_per_s(seconds: float) -> float | None:
     return n / (time.perf_counter() - t0)
 
 
-def _vec_agent_steps_per_s(copies: int, seconds: float, policy: str, **env_kwargs) -> float:
-    from .policies import PPCPolicy
-    from .rl.vec_env import SharedPolicyVecEnv
+def batch_rate(copies: int, seconds: float, policy: str = "random", terminate: bool = True):
+    """FormationBatchEnv ``default``: agent-steps/s with fixed uniform random actions (or
+    PPC acting from the observations)."""
+    import ppc_marl
 
-    venv = SharedPolicyVecEnv("default", n_copies=copies, seed=0, **env_kwargs)
+    kw = {} if terminate else {"terminate_on": ()}
+    venv = ppc_marl.FormationBatchEnv("default", n_copies=copies, seed=0, **kw)
     obs = venv.reset()
-    rng = np.random.default_rng(0)
-    ppc = PPCPolicy(venv) if policy == "ppc" else None
-
-    def act(o):
-        if ppc is not None:
-            return ppc.predict(o)[0]
-        return rng.uniform(-1, 1, (venv.num_envs, 6)).astype(np.float32)
-
+    actions = np.random.default_rng(0).uniform(-1, 1, (venv.num_envs, 6)).astype(np.float32)
+    ppc = ppc_marl.PPCPolicy(venv) if policy == "ppc" else None
     for _ in range(5):
-        obs, *_ = venv.step(act(obs))
+        obs, *_ = venv.step(actions if ppc is None else ppc.predict(obs)[0])
     n, t0 = 0, time.perf_counter()
     while time.perf_counter() - t0 < seconds:
-        obs, *_ = venv.step(act(obs))
+        obs, *_ = venv.step(actions if ppc is None else ppc.predict(obs)[0])
         n += 1
     return n * venv.num_envs / (time.perf_counter() - t0)
 
 
-def _vmas_agent_steps_per_s(copies: int, seconds: float) -> float | None:
+def vmas_rate(copies: int, seconds: float) -> float | None:
+    """VMAS ``navigation``, 4 agents, CPU: agent-steps/s with fixed uniform random actions."""
     try:
         import torch
         import vmas
@@ -152,183 +115,192 @@ def _vmas_agent_steps_per_s(copies: int, seconds: float) -> float | None:
     )
     env.reset()
     gen = torch.Generator().manual_seed(0)
-
-    def act():  # uniform actions in the agents' [-1, 1] boxes, drawn in one tensor op each
-        return [torch.rand(copies, 2, generator=gen) * 2 - 1 for _ in env.agents]
-
+    actions = [torch.rand(copies, 2, generator=gen) * 2 - 1 for _ in env.agents]
     for _ in range(5):
-        env.step(act())
+        env.step(actions)
     n, t0 = 0, time.perf_counter()
     while time.perf_counter() - t0 < seconds:
-        env.step(act())
+        env.step(actions)
         n += 1
     return n * copies * 4 / (time.perf_counter() - t0)
 
 
-def _in_subprocess(fn: str, *args):
-    """Run a peer's measurement in a fresh process (no thread pools of ours around)."""
-    code = f"from ppc_marl.bench import {fn}; print({fn}(*{args!r}))"
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-    last = res.stdout.strip().splitlines()[-1] if res.stdout.strip() else "None"
-    return None if last == "None" else float(last)
+def tree_per_agent_step(n_agents: int, periods: int) -> float:
+    """One team on a random tree, PPC zoh, serial kernel: seconds per agent-step."""
+    from ppc_marl import random_tree_scenario
+    from ppc_marl.rollout.simulator import TeamSimulator
+
+    tree = random_tree_scenario(n_agents, seed=1)
+    sim = TeamSimulator(tree, 1)
+    sim.reset([0])
+    sim.advance(2, "ppc", "zoh")
+    best = np.inf
+    for _ in range(3):
+        sim.reset([0])
+        t0 = time.perf_counter()
+        sim.advance(periods, "ppc", "zoh")
+        best = min(best, time.perf_counter() - t0)
+    return best / (periods * n_agents)
 
 
-def _rss_mb(code: str) -> float:
-    """Peak RSS [MB] of a fresh process running ``code`` (VmHWM; ru_maxrss would carry
-    the parent's peak across fork + exec on Linux)."""
-    prog = (
-        "import numpy as np\n" + code + "\nhwm = [l for l in open('/proc/self/status') "
-        "if l.startswith('VmHWM')][0]\nprint(int(hwm.split()[1]) / 1024)"
+def paper_run(method: str) -> dict:
+    """10 s of ``paper_n4`` (the ``ppc-marl paper`` run): wall seconds, rhs evaluations."""
+    import ppc_marl
+
+    ppc_marl.simulate("paper_n4", duration=0.01, method=method)  # warm-up (compile)
+    t0 = time.perf_counter()
+    roll = ppc_marl.simulate("paper_n4", duration=10.0, method=method)
+    return {
+        "wall_s": time.perf_counter() - t0,
+        "rhs_evaluations": roll.stats["rhs_evaluations"],
+        "held": roll.metrics["envelopes_held"],
+    }
+
+
+def first_use(what: str) -> float:
+    """Import to the first PPC-driven ParallelEnv step, or to the first batched step of
+    1024 copies: seconds in this (fresh) process."""
+    t0 = time.perf_counter()
+    import ppc_marl
+
+    if what == "parallel_env":
+        env = ppc_marl.parallel_env("default")
+        pol = ppc_marl.PPCPolicy(env)
+        obs, _ = env.reset(seed=0)
+        env.step(pol.act(obs))
+    elif what == "batch_env":
+        venv = ppc_marl.FormationBatchEnv("default", n_copies=1024, seed=0)
+        venv.reset()
+        venv.step(np.zeros((venv.num_envs, 6), np.float32))
+    elif what == "simulate":
+        ppc_marl.simulate("paper_n4", duration=0.01)
+    return time.perf_counter() - t0
+
+
+def peak_rss_mb(code: str) -> float:
+    exec(code, {"np": np})
+    hwm = [line for line in open("/proc/self/status") if line.startswith("VmHWM")][0]
+    return int(hwm.split()[1]) / 1024
+
+
+def _child(fn: str, *args, env: dict | None = None):
+    """Run ``fn(*args)`` of this module in a fresh process; its JSON result."""
+    code = f"import json; from ppc_marl.bench import {fn}; print(json.dumps({fn}(*{args!r})))"
+    res = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        env={**os.environ, **(env or {}), "PPC_MARL_QUIET": "1"},
     )
-    res = subprocess.run([sys.executable, "-c", prog], capture_output=True, text=True, check=True)
-    return float(res.stdout.strip().splitlines()[-1])
+    lines = res.stdout.strip().splitlines()
+    if res.returncode != 0 or not lines:
+        raise RuntimeError(f"bench child {fn}{args} failed:\n{res.stderr[-2000:]}")
+    return json.loads(lines[-1])
+
+
+def _alternate(ours, theirs, rounds: int):
+    """Best of ``rounds`` alternating windows of each side: ``(ours, theirs)``."""
+    a = b = None
+    for _ in range(rounds):
+        x = _child(*ours)
+        a = x if a is None else max(a, x)
+        y = _child(*theirs)
+        if y is not None:
+            b = y if b is None else max(b, y)
+    return a, b
 
 
 def run_bench(out: str | Path | None = "results/bench.json", quick: bool = False) -> dict:
     """Run the benchmarks, print a table and write JSON to ``out`` (None: don't write)."""
-    from .rollout.simulate import simulate
-    from .rollout.simulator import TeamSimulator
-    from .scenario import load_scenario, random_tree_scenario
-
-    repeat = 1 if quick else 3
-    rows: list[tuple[str, float, str]] = []
+    rounds = 1 if quick else 3
+    secs = 1.0 if quick else 2.0
+    copies = 256 if quick else 1024
+    rows: list[tuple[str, float | None, str]] = []
     res: dict = {"command": "ppc-marl bench" + (" --quick" if quick else ""), "machine": _machine()}
 
-    comp = _compile_times()
-    res["compile"] = comp
-    for what, label in (("simulate", "simulate()"), ("vec_env", "SharedPolicyVecEnv")):
+    # cold and warm first use, each in a fresh process
+    comp = {}
+    for what in ("parallel_env", "batch_env", "simulate"):
+        with tempfile.TemporaryDirectory() as cache:  # each from an empty cache of its own
+            env = {"PPC_MARL_CACHE_DIR": cache}
+            cold = _child("first_use", what, env=env)
+            warm = _child("first_use", what, env=env)
+        comp[what] = {"cold_cache_s": cold, "warm_cache_s": warm}
+    res["first_use"] = comp
+    for what, label, target in (
+        ("parallel_env", "first PPC-driven ParallelEnv step", 6),
+        ("batch_env", "first batched step (1024 x 4)", 12),
+        ("simulate", "first simulate() (paper_n4)", None),
+    ):
         rows.append(
             (
-                f"first use of {label}, empty numba cache (import + compile + tiny run)",
-                comp[f"{what}_cold_cache_s"],
+                f"import to {label}, empty cache" + (f" (target <= {target} s)" if target else ""),
+                comp[what]["cold_cache_s"],
                 "s",
             )
         )
-        rows.append(
-            (
-                f"first use of {label}, warm numba cache (new process)",
-                comp[f"{what}_warm_cache_s"],
-                "s",
-            )
-        )
+        rows.append((f"import to {label}, warm cache", comp[what]["warm_cache_s"], "s"))
 
-    simulate("paper_n4", duration=0.01)  # warm-up in this process
-    t_paper = _best(lambda: simulate("paper_n4", duration=10.0, method="continuous"), repeat)
-    res["paper_n4_continuous_10s_s"] = t_paper
-    rows.append(("paper_n4, continuous, 10 s simulated at dt=1e-4 (wall)", t_paper, "s"))
-
-    scn = load_scenario("default")
-    batch = 256 if quick else 1024
-
-    def batched():
-        sim = TeamSimulator(scn, batch)
-        sim.reset(range(batch))
-        sim.advance(scn.n_steps, "ppc", "zoh")
-
-    t_b = _best(batched, repeat)
-    agent_steps = batch * scn.n_steps * scn.n_agents
-    res["default_ppc_zoh_batched"] = {"copies": batch, "agent_steps_per_s": agent_steps / t_b}
+    # continuous time: the paper run against the solve_ivp reference
+    ours = _child("paper_run", "continuous")
+    ref = _child("paper_run", "solve_ivp")
+    res["paper_n4_10s"] = {"continuous": ours, "solve_ivp": ref}
+    rows.append(("paper_n4 10 s, continuous (adaptive): wall (target <= 3 s)", ours["wall_s"], "s"))
+    rows.append(("  right-hand-side evaluations", ours["rhs_evaluations"], ""))
+    rows.append(("paper_n4 10 s, solve_ivp DOP853 rtol=atol=1e-8: wall", ref["wall_s"], "s"))
+    rows.append(("  right-hand-side evaluations", ref["rhs_evaluations"], ""))
     rows.append(
-        (
-            f"default, PPC zoh, {batch} copies x {scn.n_steps} steps: agent-steps/s",
-            agent_steps / t_b,
-            "1/s",
-        )
+        ("ratio solve_ivp / continuous wall (target >= 20)", ref["wall_s"] / ours["wall_s"], "x")
     )
 
-    per_agent = {}
-    for n, periods in ((10, 2000), (1000, 100)):
-        tree = random_tree_scenario(n, seed=1)
-
-        def run(tree=tree, periods=periods):
-            sim = TeamSimulator(tree, 1)  # one team, serial kernel
-            sim.reset([0])
-            sim.advance(periods, "ppc", "zoh")
-
-        per_agent[n] = _best(run, repeat) / (periods * n)
-        rows.append((f"random tree N={n}: time per agent-step (PPC zoh)", per_agent[n] * 1e6, "us"))
-    res["per_agent_step_s"] = {str(k): v for k, v in per_agent.items()}
-    res["n1000_over_n10"] = per_agent[1000] / per_agent[10]
-    rows.append(("ratio N=1000 / N=10 per agent-step", res["n1000_over_n10"], "x"))
-
-    # each comparison with a peer alternates windows of ours and the peer's, `rounds`
-    # times, and keeps the best of each: slow phases of a shared machine hit both sides
-    secs = 1.0 if quick else 2.0
-    rounds = 1 if quick else 3
-    env_sps = mpe = 0.0
-    for _ in range(rounds):
-        env_sps = max(env_sps, _env_steps_per_s(secs))
-        mpe = max(mpe, _in_subprocess("_mpe2_steps_per_s", secs) or 0.0)
-    mpe = mpe or None
+    # the envs against their peers, fresh processes, alternating windows
+    env_sps, mpe = _alternate(("parallel_env_rate", secs), ("mpe2_rate", secs), rounds)
     res["env_steps_per_s"] = {"ppc_marl_default_ppc": env_sps, "mpe2_simple_spread_n3": mpe}
     rows.append(("ParallelEnv default, PPC acting: env-steps/s", env_sps, "1/s"))
     if mpe:
         rows.append(("PettingZoo MPE2 simple_spread N=3, random actions: env-steps/s", mpe, "1/s"))
-        rows.append(("ratio ppc_marl / MPE2", env_sps / mpe, "x"))
-    copies = 256 if quick else 1024
-    vec_rand = vec_noterm = vmas_sps = 0.0
-    for _ in range(rounds):
-        vec_rand = max(vec_rand, _vec_agent_steps_per_s(copies, secs, "random"))
-        vmas_sps = max(vmas_sps, _in_subprocess("_vmas_agent_steps_per_s", copies, secs) or 0.0)
-        # VMAS's loop never resets; the same here: no early termination, no resets
-        vec_noterm = max(
-            vec_noterm, _vec_agent_steps_per_s(copies, secs, "random", terminate_on=())
-        )
-    vmas_sps = vmas_sps or None
-    vec_ppc = max(_vec_agent_steps_per_s(copies, secs, "ppc") for _ in range(rounds))
-    res["vec_agent_steps_per_s"] = {
+        rows.append(("ratio ParallelEnv / MPE2 (target >= 3)", env_sps / mpe, "x"))
+    rand, vmas = _alternate(("batch_rate", copies, secs), ("vmas_rate", copies, secs), rounds)
+    noterm = max(_child("batch_rate", copies, secs, "random", False) for _ in range(rounds))
+    ppc = max(_child("batch_rate", copies, secs, "ppc") for _ in range(rounds))
+    res["batch_agent_steps_per_s"] = {
         "copies": copies,
-        "random": vec_rand,
-        "ppc": vec_ppc,
-        "random_no_termination": vec_noterm,
-        "vmas_navigation_4_agents": vmas_sps,
+        "random": rand,
+        "random_no_termination": noterm,
+        "ppc": ppc,
+        "vmas_navigation_4_agents": vmas,
     }
-    res["peer_rounds"] = rounds
     rows.append(
-        (f"SharedPolicyVecEnv {copies} x 4, random actions: agent-steps/s", vec_rand, "1/s")
+        (f"FormationBatchEnv {copies} x 4, fixed random actions: agent-steps/s", rand, "1/s")
     )
-    rows.append((f"SharedPolicyVecEnv {copies} x 4, PPC actions: agent-steps/s", vec_ppc, "1/s"))
     rows.append(
-        (
-            f"SharedPolicyVecEnv {copies} x 4, random, no termination: agent-steps/s",
-            vec_noterm,
-            "1/s",
-        )
+        ("  same, terminate_on=() (no resets, as VMAS's loop): agent-steps/s", noterm, "1/s")
     )
-    if vmas_sps:
+    rows.append(("  same, PPC acting from observations: agent-steps/s", ppc, "1/s"))
+    if vmas:
         rows.append(
-            (f"VMAS navigation 4 agents, {copies} envs, CPU: agent-steps/s", vmas_sps, "1/s")
+            (f"VMAS navigation 4 agents, {copies} envs, CPU, fixed random actions", vmas, "1/s")
         )
-        rows.append(("ratio ppc_marl (random) / VMAS", vec_rand / vmas_sps, "x"))
-        rows.append(("ratio ppc_marl (random, no termination) / VMAS", vec_noterm / vmas_sps, "x"))
+        rows.append(("ratio FormationBatchEnv (random) / VMAS (target >= 2)", rand / vmas, "x"))
+
+    per = {n: _child("tree_per_agent_step", n, 2000 if n < 100 else 100) for n in (10, 1000)}
+    res["per_agent_step_s"] = {str(k): v for k, v in per.items()}
+    rows.append(("random tree N=10: time per agent-step (PPC zoh)", per[10] * 1e6, "us"))
+    rows.append(("random tree N=1000: time per agent-step (PPC zoh)", per[1000] * 1e6, "us"))
+    rows.append(("ratio N=1000 / N=10 (target <= 1.5)", per[1000] / per[10], "x"))
+
     steps20 = "o = v.reset()\nfor _ in range(20): v.step(np.zeros((v.num_envs, 6), np.float32))"
-    mem_batch = _rss_mb(
-        "import ppc_marl\nv = ppc_marl.FormationBatchEnv('default', "
-        "n_copies=1024, seed=0)\n" + steps20
-    )
-    mem_vec = _rss_mb(
-        "import ppc_marl\nv = ppc_marl.SharedPolicyVecEnv('default', "
-        "n_copies=1024, seed=0)\n" + steps20
-    )
-    mem_base = _rss_mb("import ppc_marl, stable_baselines3")
-    mem_big = _rss_mb(
-        "import ppc_marl\ne = ppc_marl.parallel_env(ppc_marl.random_tree_scenario(1000, seed=1))\n"
-        "o, _ = e.reset(seed=0)\nfor _ in range(20): o, *_ = e.step({a: np.zeros(6, np.float32) "
-        "for a in e.agents})"
-    )
-    mem_core = _rss_mb("import ppc_marl")
-    res["memory_mb"] = {
-        "batch_env_1024x4": mem_batch,
-        "vec_env_1024x4": mem_vec,
-        "imports_with_sb3": mem_base,
-        "env_n1000": mem_big,
-        "imports_core": mem_core,
+    mem = {
+        "batch_env_1024x4": _child(
+            "peak_rss_mb",
+            "import ppc_marl\nv = ppc_marl."
+            "FormationBatchEnv('default', n_copies=1024, seed=0)\n" + steps20,
+        ),
+        "imports_core": _child("peak_rss_mb", "import ppc_marl"),
     }
-    rows.append(("peak RSS, FormationBatchEnv 1024 x 4 (process, no SB3/torch)", mem_batch, "MB"))
-    rows.append(("peak RSS, SharedPolicyVecEnv 1024 x 4 (process, SB3 + torch)", mem_vec, "MB"))
-    rows.append(("  of which imports alone (ppc_marl + stable_baselines3)", mem_base, "MB"))
-    rows.append(("peak RSS, ParallelEnv N=1000 (process)", mem_big, "MB"))
-    rows.append(("  of which imports alone (ppc_marl)", mem_core, "MB"))
+    res["memory_mb"] = mem
+    rows.append(("peak RSS, FormationBatchEnv 1024 x 4 (process)", mem["batch_env_1024x4"], "MB"))
+    rows.append(("  of which imports alone (ppc_marl)", mem["imports_core"], "MB"))
 
     print(f"command: {res['command']}")
     print("machine: " + ", ".join(f"{k}={v}" for k, v in res["machine"].items()))

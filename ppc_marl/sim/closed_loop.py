@@ -48,6 +48,8 @@ from ..core.records import (
     ME_T_EXIT_P,
     ME_T_EXIT_Q,
     NX,
+    P_AMP,
+    P_FREQ,
     P_GUST_SIGMA,
     Batch,
     Count,
@@ -57,7 +59,20 @@ from ..core.records import (
 from ..core.rng import standard_normal
 from .laws import law_act, law_init, law_margin
 from .monitor import mark_diverged, track
-from .work import NOISE, U0, X1, XS, Method, U, make_work
+from .work import (
+    A_COS,
+    A_COS_H,
+    A_SCRATCH,
+    A_SIN,
+    A_SIN_H,
+    NOISE,
+    U0,
+    X1,
+    XS,
+    Method,
+    U,
+    make_work,
+)
 
 __all__ = [
     "saturate",
@@ -163,6 +178,33 @@ def draw_gust(state, b, plant, physics, noise) -> None:
     gust_update(state.gust[b], plant[:, P_GUST_SIGMA], physics.gust_decay, noise, physics.gust_clip)
 
 
+@kernel(internal=True)
+def _start_sinusoid(plant, t0, dt, amp) -> None:
+    """Sinusoid factors ``A sin(omega_c t)`` of a period of held RK4 steps: row 0 at
+    ``t0``, and the rotation state ``sin, cos`` of ``omega_c t0`` (rows ``A_SIN``,
+    ``A_COS``) and of half a step (``A_SIN_H``, ``A_COS_H``) from which
+    :func:`_advance_sinusoid` steps the later half-step times by the angle-addition
+    formula: four trigonometric calls per agent and period instead of two per step."""
+    for i in range(amp.shape[1]):
+        w_c = plant[i, P_FREQ]
+        amp[A_SIN, i] = math.sin(w_c * t0)
+        amp[A_COS, i] = math.cos(w_c * t0)
+        amp[A_SIN_H, i] = math.sin(0.5 * w_c * dt)
+        amp[A_COS_H, i] = math.cos(0.5 * w_c * dt)
+        amp[0, i] = plant[i, P_AMP] * amp[A_SIN, i]
+
+
+@kernel(inline=True)
+def _advance_sinusoid(plant, amp, row) -> None:
+    """Half a step on: rotate the sinusoid's state, its factors into ``amp[row]``."""
+    for i in range(amp.shape[1]):
+        s, c = amp[A_SIN, i], amp[A_COS, i]
+        sh, ch = amp[A_SIN_H, i], amp[A_COS_H, i]
+        amp[A_SIN, i] = s * ch + c * sh
+        amp[A_COS, i] = c * ch - s * sh
+        amp[row, i] = plant[i, P_AMP] * amp[A_SIN, i]
+
+
 @kernel(inline=True)
 def _rk4_held(x, t, dt, plant, gust, physics, w, have_euler) -> None:
     """One classical RK4 step of ``x`` with the action ``w.act[U]`` held; stage 1 reuses
@@ -170,8 +212,8 @@ def _rk4_held(x, t, dt, plant, gust, physics, w, have_euler) -> None:
     is left in ``x``, not normalized."""
     k, xs, u = w.stage, w.stage[XS], w.act[U]
     g = physics.gravity
-    sinusoid_factors(plant, t + 0.5 * dt, w.amp[1])
-    sinusoid_factors(plant, t + dt, w.amp[2])
+    _advance_sinusoid(plant, w.amp, 1)
+    _advance_sinusoid(plant, w.amp, 2)
     if have_euler:
         rhs_with_euler(x, u, w.amp[0], w.euler, plant, gust, g, k[0])
     else:
@@ -227,7 +269,7 @@ def track_own(x, t, b, law, setup, monitor, w) -> bool:
     after :func:`~ppc_marl.sim.monitor.track` left ``x``'s errors in ``w``. Returns
     whether it is left at ``x``."""
     ma = monitor.agent[b]
-    m = w.amp[6]  # scratch (N,)
+    m = w.amp[A_SCRATCH]  # scratch (N,)
     _own_margins(x, t, law.params, law.mem[b], setup, w, m)
     left = False
     for i in range(x.shape[0]):
@@ -265,7 +307,7 @@ def held_period(b, t0, batch, setup, w) -> bool:
     gust is not advanced here. False when the state diverged."""
     x, plant, gust = batch.state.x[b], batch.plant[b], batch.state.gust[b]
     dt = setup.physics.dt
-    sinusoid_factors(plant, t0, w.amp[0])
+    _start_sinusoid(plant, t0, dt, w.amp)
     for s in range(setup.physics.substeps):
         if not held_step(x, t0 + s * dt, plant, gust, setup, batch.monitor, b, w, s > 0):
             return False
@@ -280,7 +322,7 @@ def _zoh_period(b, t0, law, own, batch, setup, w) -> bool:
     physics, monitor = setup.physics, batch.monitor
     team_act(x, t0, law.params, law.mem[b], setup, w)
     count_evaluation(w.act[U], w.held[0], physics.u_max, monitor.counts[b])
-    sinusoid_factors(plant, t0, w.amp[0])
+    _start_sinusoid(plant, t0, physics.dt, w.amp)
     for s in range(physics.substeps):
         if not held_step(x, t0 + s * physics.dt, plant, gust, setup, monitor, b, w, s > 0):
             return False
@@ -492,7 +534,7 @@ def _adaptive_period(b, t0, h, law, batch, setup, plan, w):
             fac_max = 1.0
             continue
         if exited and plan.stop_on_exit:
-            own_m = w.amp[6]
+            own_m = w.amp[A_SCRATCH]
             fill1(own_m, math.inf)
             edge_errors(x, t, setup.topo, setup.design, w.euler, w.err)
             if plan.track_own:
@@ -650,7 +692,7 @@ def team_eval(what, x, t, params, mem_b, setup, w, out) -> None:
         copy2(out, w.act[U])
     else:
         edge_errors(x, t, setup.topo, setup.design, w.euler, w.err)
-        m = w.amp[6]
+        m = w.amp[A_SCRATCH]
         _own_margins(x, t, params, mem_b, setup, w, m)
         for i in range(x.shape[0]):
             out[i, 0] = m[i]

@@ -67,6 +67,10 @@ _SLOT_W, _OWN_W, _ERR_W = SLOT.width, OWN.width, EDGE_ERR.width
 #: Rows of ``Work.stage`` beyond the stage derivatives, and of ``Work.act``.
 XS, X1 = ADAPTIVE_STAGES, ADAPTIVE_STAGES + 1
 U, U0, NOISE = 0, 1, 2
+#: Rows of ``Work.amp`` beyond the stage factors: the sinusoid's rotation state (sin and
+#: cos of omega_c t and of half a step) and a scratch row.
+A_SIN, A_COS, A_SIN_H, A_COS_H, A_SCRATCH = range(ADAPTIVE_STAGES, ADAPTIVE_STAGES + 5)
+_AMP_ROWS = ADAPTIVE_STAGES + 5
 
 
 class Work(NamedTuple):
@@ -78,7 +82,7 @@ class Work(NamedTuple):
     act: np.ndarray  # (3, N, 6): applied action U [N, N m], an adaptive step's first U0, NOISE
     euler: np.ndarray  # (N, 3) ZYX angles of the last evaluated state
     err: np.ndarray  # (M, EDGE_ERR.width) edge errors and envelopes of the last evaluated state
-    amp: np.ndarray  # (ADAPTIVE_STAGES, N) sinusoid factors at the stage times
+    amp: np.ndarray  # (ADAPTIVE_STAGES + 5, N) sinusoid factors at the stage times, A_* rows
     held: np.ndarray  # (2, 4) holds (distance, orientation, own): one evaluation; a step's
     #                   sum, and in row 1 column 3 the clipped components of its first stage
     local: LocalView
@@ -93,7 +97,7 @@ def make_work(n: int, m: int, kmax: int) -> Work:
         np.zeros((3, n, 6)),
         np.zeros((n, 3)),
         np.zeros((m, _ERR_W)),
-        np.zeros((ADAPTIVE_STAGES, n)),
+        np.zeros((_AMP_ROWS, n)),
         np.zeros((2, 4)),
         local,
     )
@@ -107,7 +111,7 @@ def new_work(n: int, m: int, kmax: int) -> Work:
         np.zeros((3, n, 6)),
         np.zeros((n, 3)),
         np.zeros((m, _ERR_W)),
-        np.zeros((ADAPTIVE_STAGES, n)),
+        np.zeros((_AMP_ROWS, n)),
         np.zeros((2, 4)),
         LocalView(np.zeros((k, _SLOT_W)), np.zeros(_OWN_W)),
     )
