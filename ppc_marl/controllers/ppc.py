@@ -36,7 +36,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..core.envelopes import clamp_open, eps_dist, eps_sym, r_dist, r_sym, rho_exp
+from ..core.envelopes import clamp_open, eps_dist, eps_sym, r_dist, r_sym
 from ..core.formation import edge_errors, gather_view
 from ..core.jit import kernel
 from ..core.kinematics import jq_inv_apply
@@ -150,8 +150,10 @@ def act(ns, view, t, params, i, mem, u, held) -> None:
     hv = 0
     a = params.agent
     gamma = a[i, A_GAMMA]
+    decay = math.exp(-a[i, A_L_V] * t)  # one rate per agent: rho_exp's factor, once
     for c in range(6):
-        rho_v = rho_exp(t, mem[c], a[i, A_RHO_INF + c], a[i, A_L_V])
+        rho_inf = a[i, A_RHO_INF + c]
+        rho_v = (mem[c] - rho_inf) * decay + rho_inf
         xi, h = clamp_open((view.own[L_VEL + c] - vdes[c]) / rho_v, -1.0, 1.0)
         hv += h
         u[c] = -gamma * r_sym(xi) * eps_sym(xi) / rho_v
@@ -167,8 +169,10 @@ def margin(ns, view, t, params, i, mem) -> float:
     vdes = (d0, d1, d2, d3, d4, d5)
     m = math.inf
     a = params.agent
+    decay = math.exp(-a[i, A_L_V] * t)
     for c in range(6):
-        rho_v = rho_exp(t, mem[c], a[i, A_RHO_INF + c], a[i, A_L_V])
+        rho_inf = a[i, A_RHO_INF + c]
+        rho_v = (mem[c] - rho_inf) * decay + rho_inf
         mc = 1.0 - abs(view.own[L_VEL + c] - vdes[c]) / rho_v
         if not (mc == mc):  # a non-finite error is no margin at all
             return -math.inf
