@@ -1,6 +1,7 @@
-"""ppc_marl: formation control of disturbed 6-DOF rigid bodies, with the decentralized
-prescribed performance controller (PPC) of Nikou, Verginis & Dimarogonas (2017) as the
-reference analytic policy.
+"""ppc_marl: formation control of disturbed 6-DOF rigid bodies.
+
+The decentralized prescribed performance controller (PPC) of Nikou, Verginis &
+Dimarogonas (2017) is the reference analytic policy.
 
 Layers (each imports only those above it): ``core`` (compiled math and records),
 ``scenario``, ``sim`` (the compiled closed loop), ``task``, ``controllers``,

@@ -12,7 +12,7 @@ from .core.records import Count
 from .rollout.simulator import TeamSimulator
 from .scenario import InitialState, Scenario, load_scenario
 
-__all__ = ["check_scenario"]
+__all__ = ["ENV_GROUPS", "EnvCheckError", "check_env", "check_scenario"]
 
 
 def check_scenario(
@@ -95,35 +95,99 @@ def _same(a, b) -> bool:
     return a == b or (a != a and b != b)
 
 
-def check_env(env, *, seed: int = 0, num_cycles: int = 200, render: bool = True) -> dict:
+#: Contract groups of :func:`check_env`, in the order they run.
+ENV_GROUPS = ("pettingzoo", "determinism", "spaces", "reward", "locality")
+
+
+def check_env(
+    env,
+    *,
+    seed: int = 0,
+    num_cycles: int = 200,
+    render: bool = True,
+    groups: tuple[str, ...] | list[str] | None = None,
+) -> dict:
     """Run the ecosystem's env tests and stricter ones on a ppc_marl ParallelEnv.
 
-    PettingZoo's ``parallel_api_test``, ``api_test`` on the AEC form, ``render_test``
-    (``rgb_array`` only where there is no display), ``max_cycles_test`` and
-    ``state_test``; then: whole-trajectory seed determinism; observations inside their
-    space with the space's dtype; Python ``bool`` / ``float`` types; locality
-    (perturbing a non-neighbour's initial state leaves an agent's first observation and
-    PPC action unchanged); the reward decomposition; no NaN or inf over a full episode
-    of random actions. Raises :class:`EnvCheckError` on any breach; returns a summary.
+    Parameters
+    ----------
+    env : FormationParallelEnv
+        The env (or a wrapper of it); fresh copies of it are checked, not ``env`` itself.
+    seed : int
+        Seed of the checked episodes.
+    num_cycles : int
+        Episode length of PettingZoo's tests (capped by the env's ``max_cycles``).
+    render : bool
+        Run PettingZoo's ``render_test`` (``rgb_array`` only where there is no display).
+    groups : sequence of str, optional
+        The contract groups to run (default all, see ``ENV_GROUPS``):
+
+        ``pettingzoo``
+            ``parallel_api_test``, ``api_test`` on the AEC form, ``render_test``,
+            ``max_cycles_test`` and ``state_test``.
+        ``determinism``
+            Two envs reset with one seed give the same whole trajectory; another seed
+            gives another first observation (sampled scenarios).
+        ``spaces``
+            Over a full episode of seeded random actions: observations inside their
+            space with its dtype and shape, finite; rewards Python ``float`` and
+            terminations ``bool``.
+        ``reward``
+            The ``reward_terms`` of every info sum to the reward; ``cost`` is a float.
+        ``locality``
+            Perturbing a non-neighbour's initial state leaves an agent's first
+            observation and PPC action unchanged.
+
+    Returns
+    -------
+    dict
+        One entry per group run, saying what was checked.
+
+    Raises
+    ------
+    EnvCheckError
+        On any breach, naming the group, the step and the agent.
     """
+    from .environments.parallel import FormationParallelEnv
+
+    base = getattr(env, "unwrapped", env)
+    if not isinstance(base, FormationParallelEnv):
+        raise TypeError(f"check_env needs a FormationParallelEnv, got {type(env).__name__}")
+    chosen = ENV_GROUPS if groups is None else tuple(groups)
+    unknown = [g for g in chosen if g not in ENV_GROUPS]
+    if unknown:
+        raise ValueError(f"check_env: unknown group(s) {unknown}; groups are {list(ENV_GROUPS)}")
+    summary: dict = {"scenario": base.scenario.name}
+    episode: list = []  # the full-length seeded episode, recorded once for the groups using it
+
+    def full_episode():
+        if not episode:
+            episode.extend(_episode(base.fresh_copy(render_mode=None, terminate_on=()), seed))
+        return episode
+
+    for group in ENV_GROUPS:
+        if group not in chosen:
+            continue
+        if group == "pettingzoo":
+            summary[group] = _pettingzoo_tests(base, min(num_cycles, base.max_cycles), render)
+        elif group == "locality":
+            summary[group] = _locality(base, seed)
+        else:
+            summary[group] = _CHECKS[group](base, full_episode(), seed)
+    return summary
+
+
+def _pettingzoo_tests(base, short: int, render: bool) -> str:
     import types
     import warnings
 
     from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, render_test
     from pettingzoo.test.state_test import state_test
 
-    from .environments.parallel import FormationParallelEnv
     from .environments.parallel import to_aec as parallel_to_aec
-    from .policies import PPCPolicy
     from .viz.render import has_display
 
-    base = getattr(env, "unwrapped", env)
-    if not isinstance(base, FormationParallelEnv):
-        raise TypeError(f"check_env needs a FormationParallelEnv, got {type(env).__name__}")
     fresh = base.fresh_copy
-    summary: dict = {"scenario": base.scenario.name}
-    short = min(num_cycles, base.max_cycles)
-
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # PettingZoo warns about unbounded Boxes
         parallel_api_test(fresh(render_mode=None), num_cycles=short)
@@ -134,34 +198,36 @@ def check_env(env, *, seed: int = 0, num_cycles: int = 200, render: bool = True)
             env=lambda **kw: parallel_to_aec(fresh(render_mode=None, **kw)),
         )
         max_cycles_test(module)
-        if render:
-            headless = not has_display()
+        if not render:
+            return "parallel_api, api, state, max_cycles passed"
+        headless = not has_display()
 
-            def make(render_mode=None):
-                e = fresh(render_mode="rgb_array" if headless else render_mode)
-                if headless:
-                    e.metadata = {**e.metadata, "render_modes": ["rgb_array"]}
-                return parallel_to_aec(e)
+        def make(render_mode=None):
+            e = fresh(render_mode="rgb_array" if headless else render_mode)
+            if headless:
+                e.metadata = {**e.metadata, "render_modes": ["rgb_array"]}
+            return parallel_to_aec(e)
 
-            render_test(make)
-    summary["pettingzoo"] = "parallel_api, api, state, max_cycles, render passed"
+        render_test(make)
+    return "parallel_api, api, state, max_cycles, render passed"
 
-    # whole-trajectory determinism, over a full-length episode (no early termination)
-    a = _episode(fresh(render_mode=None, terminate_on=()), seed)
+
+def _determinism(base, a: list, seed: int) -> str:
+    fresh = base.fresh_copy
     b = _episode(fresh(render_mode=None, terminate_on=()), seed)
     if not _same(a, b):
         first = next(k for k, (x, y) in enumerate(zip(a, b, strict=False)) if not _same(x, y))
-        _fail("seed", f"two envs reset with seed={seed} differ at step {first}")
+        _fail("determinism", f"two envs reset with seed={seed} differ at step {first}")
     c = _episode(fresh(render_mode=None, terminate_on=()), seed + 1, max_steps=1)
     if _same(a[0][1], c[0][1]) and base.scenario.is_sampled:
-        _fail("seed", "different seeds gave the same first observation")
-    summary["steps_checked"] = len(a) - 1
+        _fail("determinism", "different seeds gave the same first observation")
+    return f"{len(a) - 1} steps identical across two envs with seed={seed}"
 
-    # spaces, types, finiteness, reward decomposition over that whole episode
-    probe = fresh(render_mode=None)
+
+def _spaces(base, a: list, seed: int) -> str:
+    probe = base.fresh_copy(render_mode=None)
     for k, rec in enumerate(a):
-        obs = rec[1]
-        for agent, o in obs.items():
+        for agent, o in rec[1].items():
             space = probe.observation_space(agent)
             if o.dtype != space.dtype or o.shape != space.shape:
                 _fail(
@@ -170,27 +236,43 @@ def check_env(env, *, seed: int = 0, num_cycles: int = 200, render: bool = True)
                     f"{space.dtype}{space.shape}",
                 )
             if not np.all(np.isfinite(o)):
-                _fail("finite", f"step {k}, {agent}: non-finite observation under random actions")
+                _fail("spaces", f"step {k}, {agent}: non-finite observation under random actions")
             if not space.contains(o):
                 _fail("spaces", f"step {k}, {agent}: observation outside its space")
         if rec[0] == "reset":
             continue
-        _, _, rew, term, trunc, infos = rec
+        _, _, rew, term, trunc, _ = rec
         for agent in rew:
             if type(rew[agent]) is not float:
-                _fail("types", f"step {k}, {agent}: reward is {type(rew[agent]).__name__}")
+                _fail("spaces", f"step {k}, {agent}: reward is {type(rew[agent]).__name__}")
+            if not np.isfinite(rew[agent]):
+                _fail("spaces", f"step {k}, {agent}: non-finite reward")
             if type(term[agent]) is not bool or type(trunc[agent]) is not bool:
-                _fail("types", f"step {k}, {agent}: terminations/truncations must be bool")
+                _fail("spaces", f"step {k}, {agent}: terminations/truncations must be bool")
+    return f"{len(a)} observations and {len(a) - 1} steps of rewards and flags checked"
+
+
+def _reward(base, a: list, seed: int) -> str:
+    for k, rec in enumerate(a[1:], start=1):
+        _, _, rew, _, _, infos = rec
+        for agent in rew:
             info = infos[agent]
             if type(info["cost"]) is not float:
-                _fail("types", f"step {k}, {agent}: cost is {type(info['cost']).__name__}")
+                _fail("reward", f"step {k}, {agent}: cost is {type(info['cost']).__name__}")
             total = sum(info["reward_terms"].values())
             if not np.isclose(total, rew[agent], rtol=1e-12, atol=1e-12):
                 _fail("reward", f"step {k}, {agent}: terms sum to {total}, reward {rew[agent]}")
-            if not np.isfinite(rew[agent]):
-                _fail("finite", f"step {k}, {agent}: non-finite reward")
+    return f"reward terms sum to the reward on {len(a) - 1} steps"
 
-    # locality: a non-neighbour's initial state does not reach agent i
+
+_CHECKS = {"determinism": _determinism, "spaces": _spaces, "reward": _reward}
+
+
+def _locality(base, seed: int) -> str:
+    """A non-neighbour's initial state does not reach agent i (observation nor PPC action)."""
+    from .policies import PPCPolicy
+
+    fresh = base.fresh_copy
     scn = base.scenario
     nonlocal_pairs = [
         (i, j)
@@ -224,6 +306,6 @@ def check_env(env, *, seed: int = 0, num_cycles: int = 200, render: bool = True)
             _fail("locality", f"{ai}'s observation depends on non-neighbour {aj}")
         if not np.array_equal(u1[ai], PPCPolicy(e2).act(o2)[ai]):
             _fail("locality", f"{ai}'s PPC action depends on non-neighbour {aj}")
-    if nonlocal_pairs:
-        summary["locality"] = f"{len(nonlocal_pairs)} (agent, non-neighbour) pairs checked"
-    return summary
+    if not nonlocal_pairs:
+        return "every agent neighbours every other: nothing to check"
+    return f"{len(nonlocal_pairs)} (agent, non-neighbour) pairs checked"

@@ -1,5 +1,6 @@
-"""Policies that act from observations only, one per registered controller (PPC, the
-reference; the gradient baseline; zero), and random actions.
+"""Policies that act from observations only: one per registered controller, and random.
+
+The registered controllers are PPC (the reference), the gradient baseline and zero.
 
 Each agent's action comes from that agent's observation alone plus the controller's own
 design constants (envelope rates, gains, actuator limits), which the paper transmits
@@ -98,11 +99,14 @@ class _ObsPolicy:
 
 
 class ControllerPolicy(_ObsPolicy):
-    """A registered controller's law (``name``, see :mod:`ppc_marl.controllers`) acting
-    from observations; ``options`` go to the controller's parameter packer (gradient:
-    gains). A controller with memory (PPC's ``rho_v(0)``) sets it from each agent's first
-    observation of an episode (``time == 0``): the policy's only internal state, per
-    row of the calls it sees (so one instance per env, or per batch layout)."""
+    """A registered controller's law acting from observations.
+
+    ``name`` is the controller's (see :mod:`ppc_marl.controllers`); ``options`` go to the
+    controller's parameter packer (gradient: gains). A controller with memory (PPC's
+    ``rho_v(0)``) sets it from each agent's first observation of an episode
+    (``time == 0``): the policy's only internal state, per row of the calls it sees (so
+    one instance per env, or per batch layout).
+    """
 
     def __init__(self, env, name: str, **options):
         super().__init__(env)
@@ -163,8 +167,10 @@ class PPCPolicy(ControllerPolicy):
 
 
 class GradientPolicy(ControllerPolicy):
-    """The classic gradient baseline (:mod:`ppc_marl.controllers.gradient`) from
-    observations; ``gains`` override its defaults."""
+    """The classic gradient baseline (:mod:`ppc_marl.controllers.gradient`) from observations.
+
+    ``gains`` override its defaults.
+    """
 
     def __init__(self, env, **gains):
         super().__init__(env, "gradient", **gains)
@@ -178,8 +184,10 @@ class ZeroPolicy(ControllerPolicy):
 
 
 class RandomPolicy(_ObsPolicy):
-    """Uniform random actions in ``[-1, 1]`` from its own seeded generator (zero on
-    components without an actuator limit)."""
+    """Uniform random actions in ``[-1, 1]`` from its own seeded generator.
+
+    Components without an actuator limit get zero.
+    """
 
     def __init__(self, env, seed: int | None = None):
         super().__init__(env)

@@ -16,8 +16,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
-import yaml
+
+torch = pytest.importorskip("torch", reason="the rl extra (torch, stable-baselines3)")
+pytest.importorskip("stable_baselines3", reason="the rl extra")
+yaml = pytest.importorskip("yaml", reason="the rl extra")
+
 from stable_baselines3.common.vec_env import VecMonitor
 
 import ppc_marl

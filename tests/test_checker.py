@@ -13,20 +13,16 @@ from ppc_marl.cli import main as cli_main
 from ppc_marl.core.records import X_P, X_V
 from ppc_marl.environments.parallel import FormationParallelEnv
 
-# check_env runs full episodes of max_cycles steps; the constructor's max_cycles (kept by
-# env.fresh_copy) shortens the long ones: paper_n4 has 10,000 periods, random_n100 has
-# 100 agents
-BUDGET = {"paper_n4": 1000, "random_n100": 100}
+# every shipped scenario is checked by the plugin (tests/conftest.py adds --ppc-marl envs)
 
 
-@pytest.mark.parametrize("name", ppc_marl.scenario_names())
-def test_check_env_passes_on_every_shipped_scenario(name):
-    kwargs = {"max_cycles": BUDGET[name]} if name in BUDGET else {}
-    env = ppc_marl.parallel_env(name, **kwargs)
-    summary = ppc_marl.check_env(env, num_cycles=20)
-    assert summary["scenario"] == name
-    assert summary["steps_checked"] == env.max_cycles
-    assert "locality" in summary  # every shipped tree has a non-neighbour pair
+def test_check_env_runs_the_groups_asked_and_names_them():
+    env = ppc_marl.parallel_env("star_n5", max_cycles=30)
+    summary = ppc_marl.check_env(env, groups=["reward", "locality"])
+    assert set(summary) == {"scenario", "reward", "locality"}
+    assert "30 steps" in summary["reward"] and "pairs checked" in summary["locality"]
+    with pytest.raises(ValueError, match=r"unknown group\(s\) \['rewards'\].*'reward'"):
+        ppc_marl.check_env(env, groups=["rewards"])
 
 
 def test_check_env_accepts_only_ppc_marl_envs():
@@ -167,17 +163,17 @@ class NumpyBoolTermination(FormationParallelEnv):
 
 
 BREACHES = [
-    (NumpyFloatReward, r"check_env \[types\].*reward is float64"),
-    (IntegerReward, r"check_env \[types\].*reward is int"),
-    (IntegerCost, r"check_env \[types\].*cost is int"),
+    (NumpyFloatReward, r"check_env \[spaces\].*reward is float64"),
+    (IntegerReward, r"check_env \[spaces\].*reward is int"),
+    (IntegerCost, r"check_env \[reward\].*cost is int"),
     (TermsDoNotSum, r"check_env \[reward\].*terms sum to"),
-    (InfiniteReward, r"check_env \[finite\].*step 3.*reward"),
+    (InfiniteReward, r"check_env \[spaces\].*step 3.*reward"),
     (LeaksNonNeighbourVelocity, r"check_env \[locality\].*agent_0.*agent_2"),
     (LeaksNonNeighbourPosition, r"check_env \[locality\].*agent_0.*agent_2"),
-    (IgnoresTheSeed, r"check_env \[seed\]"),
-    (OneSeedForAll, r"check_env \[seed\].*different seeds"),
-    (NaNLater, r"check_env \[finite\].*step 150"),
-    (InfEarly, r"check_env \[finite\].*step 2"),
+    (IgnoresTheSeed, r"check_env \[determinism\]"),
+    (OneSeedForAll, r"check_env \[determinism\].*different seeds"),
+    (NaNLater, r"check_env \[spaces\].*step 150"),
+    (InfEarly, r"check_env \[spaces\].*step 2"),
     (Float64Later, r"check_env \[spaces\].*step 150.*float64"),
     # PettingZoo's parallel_api_test sees NaN, and float64 in a float32 Box, first
     (NaNEarly, r"[Oo]bservation"),

@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 
 import ppc_marl
-from ppc_marl.checker import check_scenario
 from ppc_marl.cli import main as cli_main
 from ppc_marl.rollout.metrics import settling_time
 
@@ -217,12 +216,6 @@ def test_rollout_csv_has_named_columns(tmp_path, paper_roll):
         assert name in header
     data = np.loadtxt(path, delimiter=",", skiprows=1)
     assert data.shape == (paper_roll.n_samples, len(header))
-
-
-@pytest.mark.parametrize("name", ppc_marl.scenario_names())
-def test_check_every_shipped_scenario(name):
-    report = check_scenario(name, episodes=3, seed=0)
-    assert "held every envelope" in report
 
 
 def test_cli_paper_writes_figures_and_csv(tmp_path, capsys):

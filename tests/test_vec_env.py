@@ -13,7 +13,10 @@ import sys
 
 import numpy as np
 import pytest
-import torch
+
+torch = pytest.importorskip("torch", reason="the rl extra (torch, stable-baselines3)")
+pytest.importorskip("stable_baselines3", reason="the rl extra")
+
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecCheckNan, VecEnv, VecMonitor
 

@@ -124,6 +124,10 @@ class FormationBatchEnv:
     # ------------------------------------------------------------------ settings
     @property
     def max_cycles(self) -> int:
+        """Steps before truncation, the same for every copy.
+
+        Setting it (an integer >= 1) applies to every copy and to the template env.
+        """
         return self.engine.task.max_cycles
 
     @max_cycles.setter
@@ -153,6 +157,24 @@ class FormationBatchEnv:
         self._copy_seeds = list(seeds)
 
     def reset(self):
+        """SB3 VecEnv.reset: start a new episode in every copy.
+
+        Copies given a seed (the constructor's ``seed``, :meth:`seed` or
+        :meth:`seed_copies`) restart their streams from it; the others continue theirs.
+        Frozen copies run again, a pending :meth:`step_async` is dropped and
+        ``reset_infos`` holds an empty dict per entry.
+
+        Returns
+        -------
+        ndarray, shape (num_envs, layout.size)
+            The first observations (dtype ``obs_dtype``); row ``b * N + i`` is agent ``i``
+            of copy ``b``.
+
+        Raises
+        ------
+        ValueError
+            If a copy's initial formation could not be sampled.
+        """
         # seeded copies restart their streams; the others continue theirs
         eng = self.engine
         seeded = [b for b, s in enumerate(self._copy_seeds) if s is not None]
@@ -181,6 +203,22 @@ class FormationBatchEnv:
         return self.step_wait()
 
     def step_async(self, actions) -> None:
+        """SB3 VecEnv.step_async: validate the actions and hold them for :meth:`step_wait`.
+
+        Parameters
+        ----------
+        actions : array_like, shape (num_envs, 6)
+            One finite action per entry (row ``b * N + i``: agent ``i`` of copy ``b``),
+            force then body torque as fractions of ``force_max`` / ``torque_max``.
+
+        Raises
+        ------
+        RuntimeError
+            Before the first ``reset()``.
+        ValueError
+            If the shape is wrong, the dtype is not numeric or an entry's action is
+            non-finite (the message names the entry, its copy and agent).
+        """
         if not self._started:
             raise RuntimeError("reset() must be called before step()")
         a = np.asarray(actions)
@@ -199,6 +237,34 @@ class FormationBatchEnv:
         self._actions = np.ascontiguousarray(a).reshape(self.n_copies, self.n_agents, 6)
 
     def step_wait(self):
+        """SB3 VecEnv.step_wait: step every copy by one control period.
+
+        Uses the actions held by :meth:`step_async`. The per-step arrays (``last_costs``,
+        ``last_terms``, ``last_flags``, ...) are updated before any reset. With
+        ``autoreset`` a finished copy starts its next episode at once; without, it is
+        frozen until ``reset()``.
+
+        Returns
+        -------
+        obs : ndarray, shape (num_envs, layout.size)
+            The observations; a copy reset at this step gives its new episode's first.
+        rewards : ndarray of float32, shape (num_envs,)
+            Each entry's reward (zero for a frozen copy).
+        dones : ndarray of bool, shape (num_envs,)
+            True for every entry of a copy that finished at this step or is frozen.
+        infos : list of dict, length num_envs
+            For the entries of a copy that finished at this step: ``terminal_observation``
+            (size,), ``TimeLimit.truncated`` (ended at ``max_cycles`` without
+            terminating), ``termination_reason`` (a reason or None) and ``cost`` (float);
+            every other entry shares one empty dict.
+
+        Raises
+        ------
+        RuntimeError
+            Without a pending :meth:`step_async`.
+        ValueError
+            If a finished copy's next initial formation could not be sampled.
+        """
         if self._actions is None:
             raise RuntimeError("step_wait() without step_async()")
         actions, self._actions = self._actions, None
@@ -252,6 +318,7 @@ class FormationBatchEnv:
         return [None if c == 0 else REASONS[c] for c in self.last_reason_codes.tolist()]
 
     def close(self) -> None:
+        """SB3 VecEnv.close: close the template env's renderer, the only resource held."""
         self.template.close()
 
     def render(self, mode: str | None = None):

@@ -37,17 +37,61 @@ class FormationJointEnv(gymnasium.Env):
 
     @property
     def scenario(self) -> Scenario:
+        """The wrapped ParallelEnv's :class:`~ppc_marl.scenario.Scenario`."""
         return self.par_env.scenario
 
     def _joint(self, obs: dict) -> np.ndarray:
         return np.concatenate([obs[a] for a in self.par_env.possible_agents])
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Gymnasium Env.reset: start an episode of the team.
+
+        Parameters
+        ----------
+        seed : int, optional
+            Seeds ``np_random`` and the episode, as :meth:`FormationParallelEnv.reset`.
+        options : dict, optional
+            As :meth:`FormationParallelEnv.reset` (``"initial_state"``).
+
+        Returns
+        -------
+        observation : ndarray, shape (N * layout.size,)
+            The joint observation: the agents' local observations, agent-major.
+        info : dict
+            ``{"agents": infos}``, every agent's reset info.
+        """
         super().reset(seed=seed)
         obs, infos = self.par_env.reset(seed=seed, options=options)
         return self._joint(obs), {"agents": infos}
 
     def step(self, action):
+        """Gymnasium Env.step: advance the team by one control period.
+
+        Parameters
+        ----------
+        action : array_like, shape (N * 6,)
+            The joint action, agent-major: entries ``6 i`` to ``6 i + 5`` are agent ``i``'s
+            action, as in :meth:`FormationParallelEnv.step`.
+
+        Returns
+        -------
+        observation : ndarray, shape (N * layout.size,)
+            The joint observation.
+        reward : float
+            The team mean of the agents' rewards.
+        terminated, truncated : bool
+            The team's (all agents finish together).
+        info : dict
+            ``cost`` (float, the team's total), ``agents`` (every agent's info) and, when
+            the episode terminated, ``termination_reason``.
+
+        Raises
+        ------
+        ValueError
+            If ``action`` has the wrong shape or an agent's part is invalid.
+        RuntimeError
+            After the episode ended (call ``reset()``).
+        """
         a = np.asarray(action)
         if a.shape != (self._n * 6,):
             raise ValueError(f"action must have shape ({self._n * 6},), got {a.shape}")
@@ -61,7 +105,9 @@ class FormationJointEnv(gymnasium.Env):
         return self._joint(obs), reward, bool(any(term.values())), bool(any(trunc.values())), info
 
     def render(self):
+        """Gymnasium Env.render: the ParallelEnv's frame (:meth:`FormationParallelEnv.render`)."""
         return self.par_env.render()
 
     def close(self):
+        """Gymnasium Env.close: close the wrapped ParallelEnv."""
         self.par_env.close()

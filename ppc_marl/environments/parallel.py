@@ -1,5 +1,8 @@
-"""The PettingZoo ParallelEnv of the formation task and its AEC form: a one-copy view of
-the compiled step and episode start (:mod:`ppc_marl.environments.step`)."""
+"""The PettingZoo ParallelEnv of the formation task and its AEC form.
+
+Both are a one-copy view of the compiled step and episode start
+(:mod:`ppc_marl.environments.step`).
+"""
 
 from __future__ import annotations
 
@@ -175,21 +178,76 @@ class FormationParallelEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ spaces
     def observation_space(self, agent):
+        """PettingZoo ParallelEnv.observation_space: the observation space of ``agent``.
+
+        Parameters
+        ----------
+        agent : str
+            An agent name, ``"agent_0"`` ... ``"agent_{N-1}"`` (another raises KeyError).
+
+        Returns
+        -------
+        gymnasium.spaces.Box
+            ``Box(-inf, inf, (layout.size,), obs_dtype)``, one object shared by every agent;
+            ``env.layout`` names its slices.
+        """
         return self.observation_spaces[agent]
 
     def action_space(self, agent):
+        """PettingZoo ParallelEnv.action_space: the action space of ``agent``.
+
+        Parameters
+        ----------
+        agent : str
+            An agent name, ``"agent_0"`` ... ``"agent_{N-1}"`` (another raises KeyError).
+
+        Returns
+        -------
+        gymnasium.spaces.Box
+            ``Box(low, high, (6,), float32)``: force then body torque as fractions of the
+            scenario's ``force_max`` / ``torque_max``, bounds ``[-1, 1]``; a component whose
+            limit is infinite is unbounded (the force or torque itself [N, N m]).
+        """
         return self.action_spaces[agent]
 
     @property
     def num_agents(self) -> int:
+        """PettingZoo: the number of live agents (N during an episode, else 0)."""
         return len(self.agents)
 
     @property
     def max_num_agents(self) -> int:
+        """PettingZoo: the number of possible agents N."""
         return len(self.possible_agents)
 
     # ------------------------------------------------------------------ episode
     def reset(self, seed: int | None = None, options: dict | None = None):
+        """PettingZoo ParallelEnv.reset: start an episode with every agent live.
+
+        Parameters
+        ----------
+        seed : int, optional
+            An integer >= 0: restarts the env's stream, which fixes the whole episode
+            (initial formation, masses, inertias, disturbance parameters and gust noise).
+            ``None`` continues the stream.
+        options : dict, optional
+            Only ``"initial_state"`` is used (other keys warn): a dict with any of ``p``
+            [m], ``q`` (ZYX Euler) [rad], ``v`` [m/s], ``omega`` [rad/s], each (N, 3), that
+            replace those parts of the drawn state (validated).
+
+        Returns
+        -------
+        observations : dict of str to ndarray
+            Each agent's first observation, shape ``(layout.size,)``, dtype ``obs_dtype``.
+        infos : dict of str to dict
+            ``{"t": 0.0}`` for each agent.
+
+        Raises
+        ------
+        TypeError, ValueError
+            For an invalid seed or option (nothing changes then, the stream included), or
+            when no valid initial formation could be sampled.
+        """
         # transactional: nothing changes (the stream included) if anything is rejected
         eng = self.engine
         stream = (
@@ -218,8 +276,10 @@ class FormationParallelEnv(ParallelEnv):
         }
 
     def _initial_from_options(self, options, stream) -> np.ndarray | None:
-        """The (N, 12) initial state an ``initial_state`` option asks for, validated; the
-        stream (a copy) is advanced past the scenario's own draw, which the option edits."""
+        """The (N, 12) initial state an ``initial_state`` option asks for, validated.
+
+        The stream (a copy) is advanced past the scenario's own draw, which the option edits.
+        """
         if options is None:
             return None
         if not isinstance(options, Mapping):
@@ -294,6 +354,48 @@ class FormationParallelEnv(ParallelEnv):
             raise ValueError(f"{agent}: action has a non-finite value {arr.tolist()}")
 
     def step(self, actions):
+        """PettingZoo ParallelEnv.step: advance every agent by one control period.
+
+        The actions are clipped to the action box and held for the scenario's K RK4
+        substeps (zero-order hold). When the episode ends (all agents together),
+        ``env.agents`` becomes empty. With ``render_mode="human"`` the step is drawn.
+
+        Parameters
+        ----------
+        actions : dict of str to array_like
+            One finite action, shape (6,), for every live agent (exactly the names in
+            ``env.agents``): force then body torque as fractions of ``force_max`` /
+            ``torque_max``.
+
+        Returns
+        -------
+        observations : dict of str to ndarray
+            Each agent's new observation, shape ``(layout.size,)`` (zeros once the state
+            diverged).
+        rewards : dict of str to float
+            Each agent's reward, the sum of its ``reward_terms``.
+        terminations : dict of str to bool
+            The same for every agent: whether the episode terminated (a collision,
+            connectivity loss, singularity, divergence or, if asked, an envelope exit).
+        truncations : dict of str to bool
+            The same for every agent: whether ``max_cycles`` steps were reached.
+        infos : dict of str to dict
+            Per agent: ``reward_terms`` (term name -> float), ``cost`` (float),
+            ``xi_p`` (deg_i,) and ``xi_q`` (deg_i, 3), the normalized errors of the
+            agent's neighbour slots, ``margin_p`` and ``margin_q`` (deg_i,), their smallest
+            normalized margins over the step's physics steps (1 at zero error, <= 0
+            outside the envelope), ``saturated`` (the action was clipped),
+            ``envelope_violated`` (one of the agent's edges left its envelope during the
+            step), ``termination_reason`` (a reason or None) and ``t`` [s].
+
+        Raises
+        ------
+        RuntimeError
+            If every agent is already done (call ``reset()``).
+        ValueError
+            If an action is missing, extra, non-numeric, of the wrong shape or non-finite
+            (the message names the agent); nothing changes then.
+        """
         if not self.agents:
             raise RuntimeError(
                 "step() called after every agent is done (terminated or truncated); call reset()"
@@ -368,6 +470,18 @@ class FormationParallelEnv(ParallelEnv):
         self._renderer = FrameRenderer(self.render_size, human=self.render_mode == "human")
 
     def render(self):
+        """PettingZoo/Gymnasium render: draw the formation at the current state.
+
+        Bodies with their axes, edges coloured by their margin over the last step; a
+        non-finite state is drawn with its non-finite values zeroed.
+
+        Returns
+        -------
+        ndarray or None
+            With ``render_mode="rgb_array"``, the frame, (height, width, 3) uint8 of
+            ``render_size``; ``None`` with ``"human"`` (drawn in a window) and, after a
+            warning, without a render mode.
+        """
         if self.render_mode is None:
             gymnasium.logger.warn("render() called without a render_mode; returning None")
             return None
@@ -385,6 +499,10 @@ class FormationParallelEnv(ParallelEnv):
         )
 
     def close(self):
+        """PettingZoo ParallelEnv.close: close the renderer's figure, if one is open.
+
+        The env stays usable; rendering again opens a new figure.
+        """
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
@@ -401,9 +519,11 @@ class FormationParallelEnv(ParallelEnv):
 
 
 class _AECWrapper(parallel_to_aec_wrapper):
-    """``parallel_to_aec`` that checks each agent's action when it is given, so a rejected
-    action raises at once and leaves the cycle as it was (PettingZoo's wrapper would
-    store it and fail at every later step until a reset)."""
+    """``parallel_to_aec`` that checks each agent's action when it is given.
+
+    A rejected action raises at once and leaves the cycle as it was (PettingZoo's wrapper
+    would store it and fail at every later step until a reset).
+    """
 
     def step(self, action):
         agent = self.agent_selection

@@ -100,14 +100,17 @@ class Rollout:
 
     @property
     def lower_p(self) -> np.ndarray:
+        """Lower distance envelope ``-C_col rho_p`` of ``e_p`` [m^2], shape (R, M)."""
         return -self.scenario.c_col * self.rho_p
 
     @property
     def upper_p(self) -> np.ndarray:
+        """Upper distance envelope ``C_con rho_p`` of ``e_p`` [m^2], shape (R, M)."""
         return self.scenario.c_con * self.rho_p
 
     @property
     def n_samples(self) -> int:
+        """Number of samples R."""
         return len(self.t)
 
     def to_csv(self, path) -> None:

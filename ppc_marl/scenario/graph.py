@@ -139,10 +139,12 @@ class Graph:
 
     @property
     def tails(self) -> np.ndarray:
+        """Tail ``l_k`` of every edge, shape (M,)."""
         return self.edges[:, 0]
 
     @property
     def heads(self) -> np.ndarray:
+        """Head ``m_k`` of every edge, shape (M,)."""
         return self.edges[:, 1]
 
     @cached_property
@@ -152,10 +154,12 @@ class Graph:
 
     @cached_property
     def degree(self) -> np.ndarray:
+        """Number of edges at each agent, shape (N,)."""
         return np.bincount(self.edges.ravel(), minlength=self.n)
 
     @property
     def max_degree(self) -> int:
+        """Largest degree (0 without agents): the neighbour slots of an observation."""
         return int(self.degree.max()) if self.n else 0
 
     @cached_property
@@ -181,5 +185,17 @@ class Graph:
         )
 
     def neighbours(self, i: int) -> list[int]:
+        """Agent ``i``'s neighbours, in increasing order of the edge joining them.
+
+        Parameters
+        ----------
+        i : int
+            Agent index, ``0 <= i < n``.
+
+        Returns
+        -------
+        list of int
+            The other end of each of ``i``'s incident edges.
+        """
         ptr, nbr, _, _ = self.csr
         return nbr[ptr[i] : ptr[i + 1]].tolist()

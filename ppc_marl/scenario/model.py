@@ -514,10 +514,12 @@ class Scenario:
     # ------------------------------------------------------------------ derived values
     @cached_property
     def graph(self) -> Graph:
+        """The scenario's tree as a :class:`Graph` on ``n_agents`` with its ``edges``."""
         return Graph(self.n_agents, self.edges)
 
     @property
     def n_edges(self) -> int:
+        """Number of edges M (``n_agents - 1``: the graph is a tree)."""
         return len(self.edges)
 
     @property
@@ -559,6 +561,7 @@ class Scenario:
 
     @property
     def has_disturbance(self) -> bool:
+        """True when a disturbance can be drawn (a sinusoid, gust or bias range above 0)."""
         return self.sinusoid_amplitude[1] > 0 or self.gust_sigma[1] > 0 or self.bias[1] > 0
 
     @property
@@ -590,6 +593,19 @@ class Scenario:
 
     # ------------------------------------------------------------------ initial states
     def explicit_initial_state(self) -> InitialState:
+        """The explicit ``[initial]`` state (copies of the scenario's arrays).
+
+        Returns
+        -------
+        InitialState
+            ``p`` = ``positions`` [m], ``q`` = ``attitudes`` [rad], ``v`` = ``velocities``
+            [m/s], ``omega`` = ``angular_velocities`` [rad/s], each (N, 3).
+
+        Raises
+        ------
+        ValueError
+            If the scenario samples its initial formation (no ``positions``).
+        """
         if self.positions is None:
             raise ValueError(f"scenario {self.name!r} samples its initial formation")
         return InitialState(

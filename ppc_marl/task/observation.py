@@ -142,14 +142,17 @@ class ObservationLayout:
 
     @property
     def own_size(self) -> int:
+        """Length of the own fields: ``OWN_SIZE``, plus 3 with ``observe_position``."""
         return OWN_SIZE + (POSITION_FIELD[1] if self.observe_position else 0)
 
     @property
     def size(self) -> int:
+        """Length of the observation vector, ``own_size + n_slots * SLOT_SIZE``."""
         return self.own_size + self.n_slots * SLOT_SIZE
 
     @property
     def own(self) -> dict[str, slice]:
+        """Slices of the own fields by name (``position`` only with ``observe_position``)."""
         fields = OWN_FIELDS + ((POSITION_FIELD,) if self.observe_position else ())
         return {name: slice(_OWN[name], _OWN[name] + w) for name, w in fields}
 
@@ -190,10 +193,12 @@ class ObservationLayout:
 
 @kernel(internal=True)
 def observe(x, t, n_slots, with_position, setup, w, out) -> None:
-    """Every agent's observation (N, size) into ``out`` (float32 or float64) at state
-    ``x`` (N, NX) and time ``t`` [s]; the edge errors, envelopes and Euler angles of
-    ``x`` at ``t`` must be in the work arrays (``w.err``, ``w.euler``: the monitor's
-    ``track`` or :func:`observe_state` leaves them there)."""
+    """Every agent's observation (N, size) into ``out`` at state ``x`` and time ``t``.
+
+    ``out`` is float32 or float64, ``x`` is (N, NX) and ``t`` in [s]. The edge errors,
+    envelopes and Euler angles of ``x`` at ``t`` must be in the work arrays (``w.err``,
+    ``w.euler``: the monitor's ``track`` or :func:`observe_state` leaves them there).
+    """
     own = OWN_SIZE + (3 if with_position else 0)
     view = w.local
     sl, me = view.slots, view.own
@@ -242,8 +247,11 @@ def observe_state(x, t, n_slots, with_position, setup, w, out) -> None:
 
 @kernel(internal=True)
 def view_from_observation(o, own_size, n_slots, view) -> int:
-    """Agent's :class:`~ppc_marl.core.records.LocalView` from its observation ``o``
-    (size,) alone; returns the number of used slots (``mask = 1``), packed in order."""
+    """Agent's :class:`~ppc_marl.core.records.LocalView` from its observation ``o`` alone.
+
+    ``o`` has shape (size,); returns the number of used slots (``mask = 1``), packed in
+    order.
+    """
     ns = 0
     sl, me = view.slots, view.own
     for s in range(n_slots):
