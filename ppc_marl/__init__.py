@@ -16,6 +16,7 @@ from .controllers import CONTROLLERS
 from .environments.batch import FormationBatchEnv
 from .environments.joint import FormationJointEnv
 from .environments.parallel import FormationParallelEnv, env, parallel_env, raw_env
+from .evaluation import EvaluationReport, PolicyError, compare, evaluate
 from .policies import ControllerPolicy, GradientPolicy, PPCPolicy, RandomPolicy, ZeroPolicy
 from .rollout.simulate import Rollout, simulate
 from .scenario import (
@@ -42,6 +43,7 @@ __version__ = "0.2.0"
 __all__ = [
     "CONTROLLERS",
     "ControllerPolicy",
+    "EvaluationReport",
     "FormationBatchEnv",
     "FormationJointEnv",
     "FormationParallelEnv",
@@ -50,6 +52,7 @@ __all__ = [
     "InitialState",
     "ObservationLayout",
     "PPCPolicy",
+    "PolicyError",
     "RandomPolicy",
     "Rollout",
     "Scenario",
@@ -57,7 +60,9 @@ __all__ = [
     "ZeroPolicy",
     "check_env",
     "check_scenario",
+    "compare",
     "env",
+    "evaluate",
     "load_scenario",
     "parallel_env",
     "random_tree_scenario",

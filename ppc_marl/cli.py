@@ -164,6 +164,7 @@ def cmd_evaluate(args) -> int:
                 file=sys.stderr,
             )
         policies = ["ppc", "gradient", "zero", *models]
+    policies = [*policies, *(p for p in args.policy if p not in policies)]
     t0 = time.perf_counter()
     res = run_evaluation(
         out=args.out,
@@ -176,6 +177,7 @@ def cmd_evaluate(args) -> int:
         map_episodes=args.map_episodes,
         workers=args.workers,
         plots=not args.no_plots,
+        on_error=args.on_error,
     )
     print((Path(args.out) / "summary.md").read_text())
     print(f"wrote {args.out}/: {', '.join(res['files'])} ({time.perf_counter() - t0:.0f} s)")
@@ -189,18 +191,31 @@ def cmd_train(args) -> int:
 
 
 def cmd_render(args) -> int:
+    import numpy as np
     from PIL import Image
 
     from .environments.parallel import parallel_env
-    from .policies import policy_for
+    from .evaluation import evaluate, resolve_policy
+    from .viz.plotting import episode_errors_figure
 
+    # the episode judged first: its violations choose the highlighted edges
+    report = evaluate(args.policy, args.scenario, episodes=1, seed=args.seed, trace=True)
+    events = report.violations
     env = parallel_env(args.scenario, render_mode="rgb_array")
-    policy = policy_for(args.policy, env)
+    env.highlight_edges = tuple(dict.fromkeys(v["edge"] for v in events))
+    policy = resolve_policy(args.policy, env)
+    if policy.reset is not None:
+        policy.reset()
     obs, _ = env.reset(seed=args.seed)
     frames = [Image.fromarray(env.render())]
     step = 0
     while env.agents and step < args.steps:
-        obs, *_ = env.step(policy.act(obs))
+        if policy.per_episode:
+            acts = policy.act(obs)
+        else:
+            rows = policy.act(np.stack([obs[a] for a in env.possible_agents]))
+            acts = dict(zip(env.possible_agents, np.asarray(rows, np.float32), strict=True))
+        obs, *_ = env.step(acts)
         step += 1
         if step % args.every == 0 or not env.agents:
             frames.append(Image.fromarray(env.render()))
@@ -208,10 +223,19 @@ def cmd_render(args) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     ms = int(1000 * env.scenario.control_period * args.every)
     frames[0].save(out, save_all=True, append_images=frames[1:], duration=ms, loop=0)
+    figure = episode_errors_figure(report, out.with_name(out.stem + "_errors.png"))
     print(
         f"wrote {out}: {len(frames)} frames, {step} steps of {env.scenario.name} "
-        f"({args.policy}, seed {args.seed})"
+        f"({report.policy}, seed {args.seed}); {figure}: errors against envelopes"
     )
+    for v in events:
+        level = f" ({v['level']})" if v["level"] else ""
+        print(
+            f"  t = {v['time']:.4f} s: {v['kind']}{level} on edge {v['edge']} "
+            f"(agents {v['agents'][0]}-{v['agents'][1]}), margin {v['margin']:.4g}"
+        )
+    if not events:
+        print("  no violation: every envelope held, no collision, no lost link")
     return 0
 
 
@@ -298,7 +322,23 @@ def build_parser() -> argparse.ArgumentParser:
         "--policies",
         nargs="*",
         default=None,
-        help=f"{', '.join(controllers)} and/or model folders (default: all shipped)",
+        help=f"only these: {', '.join(controllers)}, model folders, .zip files or "
+        "module:function (default: the analytic ones and every shipped model)",
+    )
+    se.add_argument(
+        "--policy",
+        nargs="+",
+        action="extend",
+        default=[],
+        metavar="SPEC",
+        help="judge these too, beside the default ones: a .zip, a run folder, "
+        "module:function or file.py:function (returning a policy)",
+    )
+    se.add_argument(
+        "--on-error",
+        choices=["raise", "fail"],
+        default="raise",
+        help="a policy failing mid-episode: stop with its error, or score the episode failed",
     )
     se.add_argument("--models", default="baselines/models", help="folder of shipped models")
     se.add_argument("--episodes", type=int, default=100)
@@ -328,7 +368,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     sr = sub.add_parser("render", help="an animated GIF of one episode")
     sr.add_argument("scenario", nargs="?", default="default")
-    sr.add_argument("--policy", default="ppc", choices=[*controllers, "random"])
+    sr.add_argument(
+        "--policy",
+        default="ppc",
+        help=f"{', '.join([*controllers, 'random'])}, a .zip, a run folder or module:function",
+    )
     sr.add_argument("--seed", type=int, default=0)
     sr.add_argument("--steps", type=_positive(int), default=250, help="env steps to run at most")
     sr.add_argument("--every", type=_positive(int), default=5, help="render every this many steps")

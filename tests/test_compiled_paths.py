@@ -495,6 +495,7 @@ def test_batch_episode_start_equals_one_copy_and_env_resets(scn):
 
 def test_vec_env_reset_equals_one_copy_reset():
     """The vec env's reset: copy b seeded with s + b starts as a one-copy start of s + b."""
+    pytest.importorskip("stable_baselines3", reason="the rl extra")
     venv = ppc_marl.SharedPolicyVecEnv("default", n_copies=3, seed=40)
     venv.reset()
     for b in range(3):

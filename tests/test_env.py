@@ -985,6 +985,7 @@ def test_gymnasium_registration_and_env_checker():
 
 
 def test_stable_baselines3_env_checker():
+    pytest.importorskip("stable_baselines3", reason="the rl extra")
     from stable_baselines3.common.env_checker import check_env
 
     with warnings.catch_warnings():

@@ -153,6 +153,8 @@ class FormationParallelEnv(ParallelEnv):
         self.state_space = spaces.Box(-np.inf, np.inf, (scn.n_agents * 12 + 1,), np.float32)
         self._renderer = None
         self._last_margins = np.ones(scn.n_edges)
+        #: Edges drawn highlighted by ``render`` (``ppc-marl render`` marks violations so).
+        self.highlight_edges: tuple[int, ...] = ()
         self.cycles = 0
         self.episode_min_margin = np.ones(scn.n_edges)
         self._frozen = np.zeros(1, dtype=bool)
@@ -495,7 +497,13 @@ class FormationParallelEnv(ParallelEnv):
         rot = np.stack([rotation_matrix(*qi) for qi in q])
         title = f"{self.scenario.name}  t = {self.engine.t[0]:.2f} s"
         return self._renderer.draw(
-            p, rot, self.scenario.edges, self._last_margins, self.scenario.radius, title
+            p,
+            rot,
+            self.scenario.edges,
+            self._last_margins,
+            self.scenario.radius,
+            title,
+            highlight=self.highlight_edges,
         )
 
     def close(self):

@@ -1,5 +1,22 @@
-"""Judging policies against PPC's envelope guarantees: ``ppc-marl evaluate``."""
+"""Judging any policy against PPC's envelope guarantees.
 
-from .judge import METRICS, evaluate_policy, guarantee_map, load_policy, run_evaluation
+:func:`evaluate` one policy into an :class:`EvaluationReport`; :func:`compare` reports
+with PPC as the reference; :func:`run_evaluation` is ``ppc-marl evaluate``.
+"""
 
-__all__ = ["METRICS", "evaluate_policy", "guarantee_map", "load_policy", "run_evaluation"]
+from .judge import METRICS, guarantee_map, run_evaluation
+from .policy_spec import JudgedPolicy, PolicyError, resolve_policy
+from .report import COLUMNS, EvaluationReport, compare, evaluate
+
+__all__ = [
+    "COLUMNS",
+    "EvaluationReport",
+    "JudgedPolicy",
+    "METRICS",
+    "PolicyError",
+    "compare",
+    "evaluate",
+    "guarantee_map",
+    "resolve_policy",
+    "run_evaluation",
+]

@@ -1,269 +1,26 @@
-"""Judge policies against PPC's envelope guarantees: ``ppc-marl evaluate``.
+"""``ppc-marl evaluate``: every policy against PPC's guarantees, tables, plots, a map.
 
-Every policy runs the same seeded episodes (one episode per copy of a batched
-:class:`~ppc_marl.environments.batch.FormationBatchEnv`, no autoreset). Metrics per
-episode:
-
-==========================  ============================================================
-``envelopes_held``          no distance/orientation envelope left at any physics step
-``edge_steps_inside``       fraction of (edge, step) pairs inside the envelopes
-``collision``               an edge at or below d_col (the episode terminates)
-``connectivity_loss``       an edge at or beyond d_con (the episode terminates)
-``min_margin``              smallest normalized margin (1: zero error, <= 0: outside)
-``settling_time``           time after which every edge stays inside the rho_inf band [s]
-``final_in_band``           the last step has every edge inside the steady-state band
-``final_distance_error``    max over edges of ``| |p_l - p_m| - d_des |`` at the end [m]
-``final_orientation_error`` max over edges of ``|e_q|`` at the end [rad]
-``integral_u2``             ``sum_i int |u_i|^2 dt`` [N^2 s, mixed with N^2 m^2 s]
-``saturation_fraction``     fraction of agent-steps with an action outside ``[-1, 1]``
-``return``                  sum over steps of the team-mean reward
-==========================  ============================================================
-
-A **guarantee map** repeats the episodes over a grid of control periods and
-disturbance scales and reports the fraction of episodes with a violation.
+Each policy is judged by :func:`~ppc_marl.evaluation.report.evaluate` on the same seeded
+episodes (columns: :data:`~ppc_marl.evaluation.report.COLUMNS`). A **guarantee map**
+repeats the episodes over a grid of control periods and disturbance scales and reports
+the fraction of episodes with a violation.
 """
 
 from __future__ import annotations
 
 import json
-import math
 import os
-from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..controllers import CONTROLLERS
-from ..environments.batch import FormationBatchEnv
-from ..policies import policy_for
 from ..scenario import Scenario, load_scenario
+from .report import COLUMNS, EvaluationReport, evaluate, markdown_table
 
-__all__ = ["evaluate_policy", "load_policy", "run_evaluation", "guarantee_map", "METRICS"]
+__all__ = ["run_evaluation", "guarantee_map", "find_models", "default_models", "METRICS"]
 
-METRICS = (
-    "envelopes_held",
-    "edge_steps_inside",
-    "collision",
-    "connectivity_loss",
-    "min_margin",
-    "settling_time",
-    "final_in_band",
-    "final_distance_error",
-    "final_orientation_error",
-    "integral_u2",
-    "saturation_fraction",
-    "return",
-)
-ANALYTIC = tuple(CONTROLLERS)
-
-
-@dataclass
-class LoadedPolicy:
-    """A policy acting on a vec env's observations ``(B * N, size) -> (B * N, 6)``."""
-
-    name: str
-    kind: str
-    act: Callable[[np.ndarray], np.ndarray]
-
-
-def _torch_threads() -> None:
-    try:
-        import torch
-
-        torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
-    except ImportError:  # pragma: no cover
-        pass
-
-
-def load_policy(spec: str, venv: FormationBatchEnv) -> LoadedPolicy:
-    """A registered controller's name (``"ppc"``, ``"gradient"``, ``"zero"``) or a model
-    folder made by ``train.py``.
-
-    A model folder holds ``model.zip`` and ``config.yaml`` (``algo``: ``ppo``,
-    ``residual_ppo`` or ``sac``; ``beta`` for the residual).
-    """
-    if spec in ANALYTIC:
-        pol = policy_for(spec, venv)
-        return LoadedPolicy(spec, "analytic", lambda o: pol.predict(o)[0])
-    folder = Path(spec)
-    if not (folder / "model.zip").is_file():
-        raise ValueError(
-            f"policy {spec!r} is neither one of {ANALYTIC} nor a folder with model.zip"
-        )
-    import yaml
-
-    cfg = (
-        yaml.safe_load((folder / "config.yaml").read_text())
-        if (folder / "config.yaml").is_file()
-        else {}
-    )
-    algo = cfg.get("algo", "ppo")
-    _torch_threads()
-    name = cfg.get("name", folder.name)
-    if algo in ("ppo", "residual_ppo"):
-        from stable_baselines3 import PPO
-
-        model = PPO.load(folder / "model.zip", device="cpu")
-        if algo == "ppo":
-            return LoadedPolicy(name, "ppo", lambda o: model.predict(o, deterministic=True)[0])
-        from ..rl.residual import residual_action
-
-        beta = float(cfg["beta"])
-        ppc = policy_for("ppc", venv)
-
-        def act(o):
-            return residual_action(ppc.predict(o)[0], model.predict(o, deterministic=True)[0], beta)
-
-        return LoadedPolicy(name, "residual_ppo", act)
-    if algo == "sac":
-        from stable_baselines3 import SAC
-
-        model = SAC.load(folder / "model.zip", device="cpu")
-        n, size = venv.n_agents, venv.layout.size
-
-        def act_joint(o):
-            joint = o.reshape(-1, n * size)
-            return model.predict(joint, deterministic=True)[0].reshape(-1, 6)
-
-        return LoadedPolicy(name, "sac", act_joint)
-    raise ValueError(f"{folder}/config.yaml: unknown algo {algo!r}")
-
-
-def evaluate_policy(
-    spec: str, scenario: Scenario | str, seeds, record: bool = False, **env_kwargs
-) -> tuple[list[dict], dict | None]:
-    """Run one episode per seed (batched) and return per-episode metric rows.
-
-    With ``record``, also the trajectory of the first seed's normalized errors
-    (``t``, ``xi_p`` (T, M), ``xi_q`` (T, M, 3)) for plots.
-    """
-    seeds = list(seeds)
-    scn = load_scenario(scenario) if isinstance(scenario, str) else scenario
-    venv = FormationBatchEnv(scn, n_copies=len(seeds), autoreset=False, **env_kwargs)
-    venv.seed_copies(seeds)
-    policy = load_policy(spec, venv)
-    b, n, m = venv.n_copies, venv.n_agents, scn.n_edges
-    period = scn.control_period
-    obs = venv.reset()
-    alive = np.ones(b, bool)
-    held = np.ones(b, bool)
-    inside = np.zeros(b)
-    edge_steps = np.zeros(b)
-    coll = np.zeros(b, bool)
-    conn = np.zeros(b, bool)
-    min_margin = np.full(b, np.inf)
-    last_out = np.zeros(b)  # steps until the last step out of band
-    steps = np.zeros(b)
-    u2 = np.zeros(b)
-    sat = np.zeros(b)
-    ret = np.zeros(b)
-    final_band = np.zeros(b, bool)
-    final_d = np.zeros(b)
-    final_q = np.zeros(b)
-    rec = {"t": [], "xi_p": [], "xi_q": []} if record else None
-    rho_p_inf, rho_q_inf = scn.rho_p_inf, scn.rho_q_inf
-    floor = rho_p_inf / np.maximum(scn.c_col, scn.c_con)
-    while alive.any():
-        actions = policy.act(obs)
-        obs, rew, _, _ = venv.step(actions)
-        a = alive
-        fl = venv.last_flags
-        steps[a] += 1
-        held[a] &= ~fl[a, :, 0].any(axis=1)
-        inside[a] += (~fl[a, :, 0].astype(bool)).sum(axis=1)
-        edge_steps[a] += m
-        coll[a] |= fl[a, :, 1].any(axis=1)
-        conn[a] |= fl[a, :, 2].any(axis=1)
-        min_margin[a] = np.minimum(min_margin[a], venv.last_margins[a].min(axis=1))
-        e_p, e_q = venv.last_e_p, venv.last_e_q
-        band = (np.abs(e_p) <= rho_p_inf).all(axis=1) & (
-            np.abs(e_q) <= rho_q_inf[None, :, None]
-        ).all(axis=(1, 2))
-        last_out[a & ~band] = steps[a & ~band]
-        u2[a] += (venv.last_u[a] ** 2).sum(axis=(1, 2)) * period
-        sat[a] += venv.last_saturated[a].sum(axis=1)
-        ret[a] += rew.reshape(b, n)[a].mean(axis=1)
-        dist = np.sqrt(np.maximum(e_p + scn.d_des**2, 0.0))
-        final_band[a] = band[a]
-        final_d[a] = np.abs(dist - scn.d_des).max(axis=1)[a]
-        final_q[a] = np.abs(e_q).max(axis=(1, 2))[a]
-        if record and alive[0]:
-            t = steps[0] * period
-            rho_p = (1 - floor) * np.exp(-scn.l_p * t) + floor
-            rho_q = (scn.rho_q0 - rho_q_inf) * np.exp(-scn.l_q * t) + rho_q_inf
-            rec["t"].append(t)
-            rec["xi_p"].append(e_p[0] / rho_p)
-            rec["xi_q"].append(e_q[0] / rho_q[:, None])
-        alive &= ~venv.last_done
-    rows = []
-    for k, s in enumerate(seeds):
-        rows.append(
-            {
-                "policy": policy.name,
-                "kind": policy.kind,
-                "scenario": scn.name,
-                "seed": int(s),
-                "envelopes_held": bool(held[k] and not coll[k] and not conn[k]),
-                "edge_steps_inside": float(inside[k] / max(edge_steps[k], 1)),
-                "collision": bool(coll[k]),
-                "connectivity_loss": bool(conn[k]),
-                "min_margin": float(min_margin[k]),
-                "settling_time": float(last_out[k] * period) if final_band[k] else math.inf,
-                "final_in_band": bool(final_band[k] and not coll[k] and not conn[k]),
-                "final_distance_error": float(final_d[k]),
-                "final_orientation_error": float(final_q[k]),
-                "integral_u2": float(u2[k]),
-                "saturation_fraction": float(sat[k] / max(steps[k] * n, 1)),
-                "return": float(ret[k]),
-                "steps": int(steps[k]),
-            }
-        )
-    if record:
-        rec = {k: np.asarray(v) for k, v in rec.items()}
-    return rows, rec
-
-
-def summarize(rows: list[dict]) -> dict:
-    """Per-policy means (fractions for booleans); medians for settling time."""
-    out: dict = {}
-    for name in dict.fromkeys(r["policy"] for r in rows):
-        mine = [r for r in rows if r["policy"] == name]
-        s = {"episodes": len(mine), "kind": mine[0]["kind"]}
-        for key in METRICS:
-            vals = np.array([r[key] for r in mine], dtype=float)
-            if key == "settling_time":
-                s["settling_time_median"] = float(np.median(vals))
-            elif key == "min_margin":
-                s["min_margin"] = float(vals.min())
-            else:
-                s[key] = float(vals.mean())
-        out[name] = s
-    return out
-
-
-def markdown_table(summary: dict) -> str:
-    cols = [
-        ("envelopes_held", "held (frac)"),
-        ("edge_steps_inside", "edge-steps in"),
-        ("collision", "collision"),
-        ("connectivity_loss", "conn. loss"),
-        ("min_margin", "min margin"),
-        ("settling_time_median", "settle [s]"),
-        ("final_in_band", "final in band"),
-        ("final_distance_error", "final dist err [m]"),
-        ("final_orientation_error", "final orient err [rad]"),
-        ("integral_u2", "int |u|^2"),
-        ("saturation_fraction", "saturated"),
-        ("return", "return"),
-    ]
-    head = "| policy | episodes | " + " | ".join(c[1] for c in cols) + " |"
-    sep = "|" + "---|" * (len(cols) + 2)
-    lines = [head, sep]
-    for name, s in summary.items():
-        cells = [f"{s[c]:.4g}" for c, _ in cols]
-        lines.append(f"| {name} | {s['episodes']} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+#: The per-episode metrics (the summary columns).
+METRICS = tuple(c[0] for c in COLUMNS)
 
 
 def _scaled_disturbance(scn: Scenario, scale: float) -> dict:
@@ -282,9 +39,9 @@ def _map_cell(args):
     over = _scaled_disturbance(base, scale)
     over["control_period"] = period
     scn = base.replace(**over)
-    rows, _ = evaluate_policy(spec, scn, seeds)
-    viol = 1.0 - np.mean([r["envelopes_held"] for r in rows])
-    return spec, period, scale, float(viol)
+    report = evaluate(spec, scn, len(seeds), seeds[0])
+    viol = 1.0 - np.mean([r["envelopes_held"] for r in report.episodes])
+    return report.policy, period, scale, float(viol)
 
 
 def guarantee_map(
@@ -293,7 +50,10 @@ def guarantee_map(
     """Violation rate (fraction of episodes leaving an envelope) over a grid of control
     periods [s] and disturbance scales, per policy; cells spread over ``workers`` processes.
     """
-    cells = [(p, scenario, t, s, list(seeds)) for p in policies for t in periods for s in scales]
+    seeds = list(seeds)
+    if seeds != list(range(seeds[0], seeds[0] + len(seeds))):
+        raise ValueError("guarantee_map: seeds must be consecutive")
+    cells = [(p, scenario, t, s, seeds) for p in policies for t in periods for s in scales]
     out = []
     if workers > 1:
         import multiprocessing as mp
@@ -311,7 +71,7 @@ def guarantee_map(
                 progress.update(1)
     return [
         {
-            "policy": Path(p).name if p not in ANALYTIC else p,
+            "policy": p,
             "control_period": t,
             "disturbance_scale": s,
             "violation_rate": v,
@@ -354,6 +114,7 @@ def find_models(root: str | Path = "baselines/models") -> tuple[list[str], Path 
 #: Files one evaluation writes into its output folder (a re-run replaces them all).
 OUTPUT_FILES = (
     "episodes.csv",
+    "violations.csv",
     "summary.json",
     "summary.md",
     "guarantee_map.csv",
@@ -374,6 +135,7 @@ def run_evaluation(
     workers: int = 2,
     models_root="baselines/models",
     plots: bool = True,
+    on_error: str = "raise",
 ) -> dict:
     """The full evaluation: tables, CSV, JSON, plots and the guarantee map under ``out``."""
     from tqdm import tqdm
@@ -389,17 +151,25 @@ def run_evaluation(
         stale.unlink()
     if policies is None:
         policies = ["ppc", "gradient", "zero", *find_models(models_root)[0]]
-    _torch_threads()
     seeds = list(range(seed, seed + episodes))
-    rows, records = [], {}
+    reports: list[EvaluationReport] = []
+    records = {}
     for scn_name in scenarios:
         for spec in tqdm(policies, desc=f"evaluate {scn_name}", unit="policy"):
-            r, rec = evaluate_policy(spec, scn_name, seeds, record=True)
-            rows += r
-            records[(scn_name, r[0]["policy"])] = rec
-    summary = {s: summarize([r for r in rows if r["scenario"] == s]) for s in scenarios}
+            rep = evaluate(spec, scn_name, episodes, seed, trace=True, on_error=on_error)
+            reports.append(rep)
+            records[(scn_name, rep.policy)] = rep.trace
+    rows = [r for rep in reports for r in rep.episodes]
+    violations = [
+        {"policy": rep.policy, "scenario": rep.scenario, **v}
+        for rep in reports
+        for v in rep.violations
+    ]
+    summary = {s: {r.policy: r.summary for r in reports if r.scenario == s} for s in scenarios}
     _write_rows(out / "episodes.csv", rows)
-    mapped = [p for p in policies if p != "zero"]  # zero leaves every envelope at once
+    _write_rows(out / "violations.csv", violations)
+    # zero leaves every envelope at once; in-memory policies cannot reach worker processes
+    mapped = [p for p in policies if isinstance(p, (str, os.PathLike)) and p != "zero"]
     map_rows = []
     if map_episodes > 0 and periods and scales:
         total = len(mapped) * len(periods) * len(scales)
@@ -411,6 +181,7 @@ def run_evaluation(
         "episodes_per_policy": episodes,
         "seeds": [seeds[0], seeds[-1]],
         "summary": summary,
+        "worst_seeds": {f"{r.scenario}/{r.policy}": r.worst() for r in reports},
         "guarantee_map": map_rows,
     }
     (out / "summary.json").write_text(json.dumps(result, indent=2, default=float) + "\n")
@@ -420,6 +191,12 @@ def run_evaluation(
         md.append("")
         md.append(markdown_table(summary[s]))
         md.append("")
+    md.append("Worst episodes (smallest margin first), to draw one:")
+    md.append("`ppc-marl render SCENARIO --policy SPEC --seed S`")
+    md.append("")
+    for rep in reports:
+        md.append(f"* {rep.scenario} / {rep.policy}: seeds {rep.worst()}")
+    md.append("")
     if map_rows:
         md.append(
             f"## Guarantee map ({scenarios[0]}, {map_episodes} episodes per cell): "

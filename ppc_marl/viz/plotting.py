@@ -239,3 +239,64 @@ def evaluation_figures(summary: dict, records: dict, map_rows: list, scenario, o
         fig.savefig(made[-1], dpi=100)
         plt.close(fig)
     return made
+
+
+def episode_errors_figure(report, path, edges=None):
+    """The traced episode of an :class:`~ppc_marl.evaluation.report.EvaluationReport`:
+    each chosen edge's distance and orientation errors against their envelopes, its first
+    exits and collisions marked (vertical lines).
+
+    ``edges`` default: the edges with a violation, else every edge (at most six, the
+    smallest margins first). Returns ``path``.
+    """
+    tr = report.trace
+    if tr is None or len(tr["t"]) == 0:
+        raise ValueError("the report has no trace: evaluate(..., trace=True)")
+    seed = report.seeds[0]
+    events = report.violations_of(seed)
+    if edges is None:
+        edges = list(dict.fromkeys(v["edge"] for v in events))
+        if not edges:
+            worst = np.argsort(np.minimum(tr["margin_p"].min(axis=0), tr["margin_q"].min(axis=0)))
+            edges = worst.tolist()
+    edges = edges[:6]
+    t = tr["t"]
+    fig, axes = plt.subplots(len(edges), 2, figsize=(10, 2.3 * len(edges) + 0.8), squeeze=False)
+    for r, k in enumerate(edges):
+        ax_p, ax_q = axes[r]
+        ax_p.plot(t, tr["e_p"][:, k], lw=1.2, color="tab:blue", label=r"$e_p$")
+        ax_p.plot(t, tr["upper_p"][:, k], "r--", lw=0.9, label=r"$C_{con}\rho_p$")
+        ax_p.plot(t, tr["lower_p"][:, k], "k--", lw=0.9, label=r"$-C_{col}\rho_p$")
+        ax_p.set_ylabel(r"$e_p$ [m$^2$]")
+        for n, c in enumerate(("tab:blue", "tab:orange", "tab:green")):
+            ax_q.plot(t, tr["e_q"][:, k, n], lw=1.1, color=c, label=f"$e_q$ {'φθψ'[n]}")
+        ax_q.plot(t, tr["rho_q"][:, k], "r--", lw=0.9)
+        ax_q.plot(t, -tr["rho_q"][:, k], "r--", lw=0.9)
+        ax_q.set_ylabel(r"$e_q$ [rad]")
+        tail, head = tr["pairs"][k]
+        ax_p.set_title(f"edge {k} (agents {tail}-{head})", loc="left", fontsize=9)
+        mine = [v for v in events if v["edge"] == k]
+        for n_ev, v in enumerate(mine):
+            ax = ax_q if v["level"] == "q" else ax_p
+            label = v["kind"] if v["level"] is None else f"exit ({v['level']})"
+            ax.axvline(v["time"], color="m", lw=1.0)
+            ax.annotate(
+                f"{label} t={v['time']:.3f} s",
+                (v["time"], 0.06 + 0.1 * n_ev),
+                xycoords=("data", "axes fraction"),
+                fontsize=7,
+                color="m",
+                ha="right",
+            )
+        for ax in (ax_p, ax_q):
+            ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7, ncol=3)
+    axes[0, 1].legend(fontsize=7, ncol=3)
+    axes[-1, 0].set_xlabel("t [s]")
+    axes[-1, 1].set_xlabel("t [s]")
+    fig.suptitle(f"{report.policy} on {report.scenario}, seed {seed}: errors against envelopes")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

@@ -60,8 +60,12 @@ class FrameRenderer:
         self.ax = self.fig.add_subplot(projection="3d")
         self._matplotlib = matplotlib
 
-    def draw(self, p, rot, edges, margins, radius, title: str = "") -> np.ndarray | None:
-        """Draw one frame. p (N, 3) [m]; rot (N, 3, 3) body-to-inertial; margins (M,)."""
+    def draw(
+        self, p, rot, edges, margins, radius, title: str = "", highlight=()
+    ) -> np.ndarray | None:
+        """Draw one frame. p (N, 3) [m]; rot (N, 3, 3) body-to-inertial; margins (M,);
+        ``highlight``: edges drawn thick with a black outline (e.g. one that left its
+        envelope)."""
         if self.headless_human:
             return None
         ax = self.ax
@@ -71,7 +75,10 @@ class FrameRenderer:
         c = p.mean(axis=0)
         for k, (a, b) in enumerate(edges):
             seg = p[[a, b]]
-            ax.plot(seg[:, 0], seg[:, 1], seg[:, 2], color=_margin_colour(margins[k]), lw=2.5)
+            if k in highlight:
+                ax.plot(seg[:, 0], seg[:, 1], seg[:, 2], color="k", lw=7.0)
+            lw = 4.5 if k in highlight else 2.5
+            ax.plot(seg[:, 0], seg[:, 1], seg[:, 2], color=_margin_colour(margins[k]), lw=lw)
         size_pts = (radius / span * 0.5 * self.fig.get_size_inches()[0] * 72) ** 2
         ax.scatter(
             p[:, 0], p[:, 1], p[:, 2], s=size_pts, c="tab:blue", alpha=0.35, depthshade=False

@@ -1,0 +1,285 @@
+"""What the judge accepts as a policy, turned into one calling convention.
+
+:func:`resolve_policy` takes any of
+
+* a registered controller's name (``"ppc"``, ``"gradient"``, ``"zero"``) or ``"random"``;
+* a callable on the ParallelEnv's observation dict returning an action dict
+  (``{"agent_0": obs, ...} -> {"agent_0": action, ...}``);
+* a callable on the batched observation rows ``(copies * N, obs_size) -> (copies * N, 6)``
+  (row ``b * N + i`` is agent ``i`` of copy ``b``), declared with ``batched=True`` or by a
+  true ``batched`` attribute on the callable;
+* an object with ``predict(obs, deterministic=True)`` (SB3 style, batched rows; an
+  ``observation_space`` of shape ``(N * obs_size,)`` means a joint policy on one row per
+  copy), an SB3 model among them; ppc_marl's own policies are used this way;
+* an object with ``act(obs_dict)`` (dict form);
+* a path to an SB3 ``.zip`` or to a run folder holding ``model.zip`` (and ``config.yaml``,
+  as ``ppc-marl train`` writes: ``algo`` ``ppo``, ``residual_ppo`` or ``sac``);
+* ``"module:function"`` or ``"path/to/file.py:function"``: the function is called with
+  the scenario (or with nothing, if it takes no argument) and returns any of the above.
+
+and returns a :class:`JudgedPolicy`: a batched ``act(rows) -> actions``. Dict policies
+are judged one episode at a time (``per_episode``): a stateful dict policy sees one
+consistent episode per call sequence, and its ``reset()``, if it has one, is called
+before each episode.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import inspect
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..controllers import CONTROLLERS
+from ..policies import policy_for
+
+__all__ = ["JudgedPolicy", "PolicyError", "resolve_policy", "ANALYTIC"]
+
+#: Policy names resolved without loading anything.
+ANALYTIC = (*CONTROLLERS, "random")
+
+
+class PolicyError(ValueError):
+    """A policy that cannot act on a scenario, or failed while acting (names the policy,
+    and where it happened: the episode's seed, the step, the agent)."""
+
+
+@dataclass(frozen=True)
+class JudgedPolicy:
+    """A policy in the judge's calling convention.
+
+    Attributes
+    ----------
+    name : str
+        Shown in reports.
+    kind : str
+        ``analytic``, ``batched``, ``dict``, ``sb3`` or a trained run's ``algo``.
+    act : callable
+        ``(copies * N, obs_size) float array -> (copies * N, 6)`` actions.
+    per_episode : bool
+        Run one episode at a time (dict policies).
+    reset : callable or None
+        Called before each episode when ``per_episode``.
+    spec : str or None
+        The string it was resolved from (what worker processes can rebuild it from).
+    """
+
+    name: str
+    kind: str
+    act: Callable[[np.ndarray], np.ndarray]
+    per_episode: bool = False
+    reset: Callable[[], None] | None = None
+    spec: str | None = None
+
+
+def _torch_threads() -> None:
+    """Two cores here: torch's default thread count oversubscribes them."""
+    try:
+        import torch
+    except ImportError:  # pragma: no cover - only reached with a model, i.e. with torch
+        return
+    torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+
+
+def resolve_policy(policy, env, *, batched: bool | None = None, name: str | None = None):
+    """Turn ``policy`` (any form of the module docstring) into a :class:`JudgedPolicy`.
+
+    Parameters
+    ----------
+    policy : str, path, callable or object
+        See the module docstring.
+    env : ppc_marl environment
+        Any env of the scenario being judged (sizes, layout, the analytic policies' env).
+    batched : bool, optional
+        For a plain callable: ``True`` when it acts on the batched rows; default: the
+        callable's ``batched`` attribute, else the dict form.
+    name : str, optional
+        The name shown in reports (default: from the spec, class or function).
+
+    Raises
+    ------
+    PolicyError
+        The spec names nothing loadable, or the policy's declared observation/action
+        sizes do not fit the scenario (the message names both).
+    """
+    n, size = env.scenario.n_agents, env.layout.size
+    if isinstance(policy, JudgedPolicy):
+        return policy
+    if isinstance(policy, (str, os.PathLike)):
+        return _from_spec(str(policy), env, name)
+    label = name or _label(policy)
+    if hasattr(policy, "predict"):
+        return JudgedPolicy(label, _kind_of(policy), _predict_rows(policy, label, n, size))
+    if hasattr(policy, "act") and not callable(policy):
+        return _dict_policy(policy.act, policy, label)
+    if not callable(policy):
+        raise PolicyError(
+            f"policy {label!r}: not a policy (needs to be callable, or have predict() or "
+            "act(), or be a name, a .zip, a run folder or 'module:function')"
+        )
+    if batched if batched is not None else bool(getattr(policy, "batched", False)):
+        return JudgedPolicy(label, "batched", policy)
+    return _dict_policy(policy, policy, label)
+
+
+def _label(policy) -> str:
+    if inspect.isfunction(policy) or inspect.ismethod(policy):
+        return policy.__name__
+    return type(policy).__name__
+
+
+def _kind_of(policy) -> str:
+    module = type(policy).__module__ or ""
+    if module.startswith("stable_baselines3"):
+        return "sb3"
+    if module.startswith("ppc_marl"):
+        return "analytic"
+    return "batched"
+
+
+def _dict_policy(call, owner, label: str) -> JudgedPolicy:
+    reset = getattr(owner, "reset", None)
+    return JudgedPolicy(
+        label, "dict", call, per_episode=True, reset=reset if callable(reset) else None
+    )
+
+
+def _space_shape(space) -> tuple | None:
+    shape = getattr(space, "shape", None)
+    return None if shape is None else tuple(shape)
+
+
+def _predict_rows(model, label: str, n: int, size: int) -> Callable:
+    """``predict``-style object as a batched act; joint when its observation space says so."""
+    obs_shape = _space_shape(getattr(model, "observation_space", None))
+    act_shape = _space_shape(getattr(model, "action_space", None))
+    joint = obs_shape == (n * size,)
+    if obs_shape is not None and obs_shape not in ((size,), (n * size,)):
+        raise PolicyError(
+            f"policy {label!r} expects observations of shape {obs_shape}; this scenario gives "
+            f"({size},) per agent (or ({n * size},) joint over its {n} agents)"
+        )
+    want_act = (n * 6,) if joint else (6,)
+    if act_shape is not None and act_shape != want_act:
+        raise PolicyError(
+            f"policy {label!r} gives actions of shape {act_shape}; this scenario needs "
+            f"{want_act} ({'joint over ' + str(n) + ' agents' if joint else 'per agent'})"
+        )
+    if joint:
+
+        def act_joint(rows):
+            out = model.predict(rows.reshape(-1, n * size), deterministic=True)[0]
+            return np.asarray(out).reshape(-1, 6)
+
+        return act_joint
+    return lambda rows: model.predict(rows, deterministic=True)[0]
+
+
+def _from_spec(spec: str, env, name: str | None) -> JudgedPolicy:
+    if spec in ANALYTIC:
+        pol = policy_for(spec, env)
+        act = pol.predict
+        return JudgedPolicy(name or spec, "analytic", lambda o: act(o)[0], spec=spec)
+    path = Path(spec)
+    if path.suffix == ".zip" or path.is_dir():
+        return _from_model_file(path, env, name, spec)
+    if ":" in spec:
+        made = _call_factory(spec, env.scenario)
+        judged = resolve_policy(made, env, name=name or spec.rsplit(":", 1)[1])
+        return JudgedPolicy(**{**judged.__dict__, "spec": spec})
+    raise PolicyError(
+        f"policy {spec!r}: not one of {list(ANALYTIC)}, not a .zip or a run folder with "
+        "model.zip, and not 'module:function'"
+    )
+
+
+def _call_factory(spec: str, scenario):
+    target, attr = spec.rsplit(":", 1)
+    try:
+        if target.endswith(".py"):
+            file = Path(target)
+            if not file.is_file():
+                raise PolicyError(f"policy {spec!r}: no such file {target}")
+            loader = importlib.util.spec_from_file_location(file.stem, file)
+            module = importlib.util.module_from_spec(loader)
+            loader.loader.exec_module(module)
+        else:
+            module = importlib.import_module(target)
+    except ImportError as exc:
+        raise PolicyError(f"policy {spec!r}: cannot import {target!r}: {exc}") from None
+    fn = getattr(module, attr, None)
+    if fn is None:
+        raise PolicyError(f"policy {spec!r}: {target!r} has no attribute {attr!r}")
+    if not (inspect.isfunction(fn) or inspect.isclass(fn)):
+        return fn  # a policy object itself
+    takes = [
+        p
+        for p in inspect.signature(fn).parameters.values()
+        if p.default is p.empty and p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)
+    ]
+    if len(takes) > 1:
+        raise PolicyError(
+            f"policy {spec!r}: {attr}() must take no argument or one (the scenario), "
+            f"it takes {len(takes)}"
+        )
+    return fn(scenario) if takes else fn()
+
+
+def _model_class(zip_path: Path, algo: str | None):
+    import stable_baselines3 as sb3
+
+    if algo in ("ppo", "residual_ppo"):
+        return sb3.PPO
+    if algo == "sac":
+        return sb3.SAC
+    if algo is not None:
+        raise PolicyError(f"{zip_path.parent}/config.yaml: unknown algo {algo!r}")
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    data, _, _ = load_from_zip_file(zip_path, device="cpu", load_data=True)
+    policy_class = str(data.get("policy_class", "")) if data else ""
+    for key, cls in (("sac", sb3.SAC), ("td3", sb3.TD3), ("ddpg", sb3.DDPG), ("dqn", sb3.DQN)):
+        if f".{key}." in policy_class:
+            return cls
+    return sb3.PPO  # ActorCriticPolicy: PPO (A2C's files load as PPO's too)
+
+
+def _from_model_file(path: Path, env, name: str | None, spec: str) -> JudgedPolicy:
+    folder, zip_path = (path, path / "model.zip") if path.is_dir() else (path.parent, path)
+    if not zip_path.is_file():
+        raise PolicyError(f"policy {spec!r}: no model file {zip_path}")
+    cfg_file = folder / "config.yaml"
+    cfg = {}
+    if cfg_file.is_file() and zip_path.name == "model.zip":
+        import yaml
+
+        cfg = yaml.safe_load(cfg_file.read_text()) or {}
+    try:
+        import stable_baselines3  # noqa: F401
+    except ImportError:
+        raise PolicyError(
+            f"policy {spec!r}: loading a model needs stable-baselines3 and torch: "
+            "pip install 'ppc_marl[rl]'"
+        ) from None
+    _torch_threads()
+    algo = cfg.get("algo")
+    model = _model_class(zip_path, algo).load(zip_path, device="cpu")
+    label = name or cfg.get("name") or (folder.name if path.is_dir() else zip_path.stem)
+    n, size = env.scenario.n_agents, env.layout.size
+    act = _predict_rows(model, label, n, size)
+    if algo == "residual_ppo":
+        from ..rl.residual import residual_action
+
+        beta = float(cfg["beta"])
+        ppc = policy_for("ppc", env)
+        learned = act
+
+        def act(rows):
+            return residual_action(ppc.predict(rows)[0], learned(rows), beta)
+
+    return JudgedPolicy(label, algo or "sb3", act, spec=spec)

@@ -1,0 +1,354 @@
+"""The judge's public face: :func:`evaluate` one policy, an :class:`EvaluationReport`,
+:func:`compare` several side by side with PPC as the reference."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..environments.batch import FormationBatchEnv
+from ..scenario import Scenario, load_scenario
+from .episodes import run_episodes
+from .policy_spec import resolve_policy
+
+__all__ = ["EvaluationReport", "evaluate", "compare", "COLUMNS", "summarize", "markdown_table"]
+
+#: Summary columns: (key, header, how episodes aggregate, meaning).
+COLUMNS = (
+    ("envelopes_held", "held", "fraction", "no envelope left, no collision, no lost link"),
+    ("edge_steps_inside", "edge-steps in", "mean", "fraction of (edge, step) pairs inside"),
+    ("collision", "collision", "fraction", "an edge at or below d_col"),
+    ("connectivity_loss", "conn. loss", "fraction", "an edge at or beyond d_con"),
+    ("diverged", "diverged", "fraction", "the state became non-finite or degenerate"),
+    (
+        "min_margin",
+        "min margin",
+        "min",
+        "smallest normalized margin (1 at zero error, 0 on the bound)",
+    ),
+    (
+        "settling_time",
+        "settle [s]",
+        "median",
+        "time after which every edge stays in the rho_inf band",
+    ),
+    (
+        "final_in_band",
+        "final in band",
+        "fraction",
+        "the last step has every edge in the rho_inf band",
+    ),
+    (
+        "final_distance_error",
+        "final dist err [m]",
+        "mean",
+        "max over edges of | |p_l - p_m| - d_des | at the end",
+    ),
+    (
+        "final_orientation_error",
+        "final orient err [rad]",
+        "mean",
+        "max over edges of |e_q| at the end",
+    ),
+    ("integral_u2", "int |u|^2", "mean", "sum_i int |u_i|^2 dt [N^2 s, with N^2 m^2 s]"),
+    (
+        "saturation_fraction",
+        "saturated",
+        "mean",
+        "fraction of agent-steps with an action outside [-1, 1]",
+    ),
+    ("return", "return", "mean", "sum over steps of the team-mean reward"),
+    (
+        "cost",
+        "cost",
+        "mean",
+        "sum over steps of the team-mean safety cost (flags on an agent's edges)",
+    ),
+    ("cost_free", "cost-free", "fraction", "episodes with zero cost and no failure"),
+)
+_AGGREGATE = {
+    "fraction": np.mean,
+    "mean": np.mean,
+    "min": np.min,
+    "median": np.median,
+}
+
+
+def summarize(rows: list[dict]) -> dict:
+    """One policy's summary row from its episode rows (see :data:`COLUMNS`)."""
+    out = {"episodes": len(rows), "kind": rows[0]["kind"] if rows else ""}
+    for key, _, how, _ in COLUMNS:
+        vals = np.array([r[key] for r in rows], dtype=float)
+        out[key] = float(_AGGREGATE[how](vals)) if len(vals) else math.nan
+    out["policy_errors"] = sum(r["policy_error"] is not None for r in rows)
+    return out
+
+
+def markdown_table(summaries: dict) -> str:
+    """``{policy name: summary}`` as one markdown table (one row per policy)."""
+    head = "| policy | episodes | " + " | ".join(c[1] for c in COLUMNS) + " |"
+    lines = [head, "|" + "---|" * (len(COLUMNS) + 2)]
+    for name, s in summaries.items():
+        cells = [f"{s[c[0]]:.4g}" for c in COLUMNS]
+        lines.append(f"| {name} | {s['episodes']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+@dataclass
+class EvaluationReport:
+    """What :func:`evaluate` found for one policy on one scenario's seeded episodes.
+
+    Attributes
+    ----------
+    policy, kind, scenario : str
+    seeds : list of int
+        One episode per seed, in this order.
+    summary : dict
+        The summary row (:data:`COLUMNS`, plus ``episodes`` and ``policy_errors``).
+    episodes : list of dict
+        One row per episode: every column, ``seed``, ``steps`` and ``policy_error`` (the
+        message, when the policy failed and ``on_error="fail"``).
+    violations : list of dict
+        Per episode, the first exit from each envelope and every edge's first collision
+        and lost link: ``seed``, ``time`` [s], ``kind`` (``envelope``, ``collision``,
+        ``connectivity_loss``), ``level`` (``p`` distance, ``q`` orientation; None
+        otherwise), ``edge``, ``agents`` (tail, head), ``margin`` (the smallest normalized
+        margin that edge reached at that level), ``distance`` [m] (collisions and lost
+        links: the closest / farthest it got).
+    options : dict
+        The env options the episodes ran with (:func:`compare` reuses them).
+    """
+
+    policy: str
+    kind: str
+    scenario: str
+    seeds: list
+    summary: dict
+    episodes: list
+    violations: list
+    options: dict = field(default_factory=dict)
+    trace: dict | None = field(default=None, repr=False)
+
+    def worst(self, k: int = 5) -> list[int]:
+        """Seeds of the ``k`` episodes with the smallest margin (failures first)."""
+        order = sorted(self.episodes, key=lambda r: (r["envelopes_held"], r["min_margin"]))
+        return [r["seed"] for r in order[:k]]
+
+    def violations_of(self, seed: int) -> list[dict]:
+        """The violations of the episode with ``seed``, in time order."""
+        return [v for v in self.violations if v["seed"] == seed]
+
+    def markdown(self) -> str:
+        """The summary table, the worst seeds and the first violations, as markdown."""
+        lines = [
+            f"## {self.policy} on {self.scenario}: {len(self.seeds)} episodes "
+            f"(seeds {self.seeds[0]}..{self.seeds[-1]})",
+            "",
+            markdown_table({self.policy: self.summary}),
+            "",
+            f"Worst episodes (smallest margin): seeds {self.worst()}",
+        ]
+        if self.violations:
+            lines += [
+                "",
+                "| seed | time [s] | kind | level | edge | agents | margin | distance [m] |",
+            ]
+            lines.append("|---|---|---|---|---|---|---|---|")
+            for v in self.violations[:20]:
+                d = "" if v["distance"] is None else f"{v['distance']:.4g}"
+                lines.append(
+                    f"| {v['seed']} | {v['time']:.4f} | {v['kind']} | {v['level'] or ''} | "
+                    f"{v['edge']} | {v['agents'][0]}-{v['agents'][1]} | {v['margin']:.4g} | {d} |"
+                )
+            if len(self.violations) > 20:
+                lines.append(f"\n({len(self.violations) - 20} more in violations.csv)")
+        return "\n".join(lines) + "\n"
+
+    def save(self, out, figures: bool = True) -> list[Path]:
+        """Write ``episodes.csv``, ``violations.csv``, ``report.json``, ``report.md`` and,
+        with ``figures`` and a trace, ``episode_errors.png`` (the traced episode's errors
+        against their envelopes) under ``out``; returns the paths."""
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        made = [
+            out / "episodes.csv",
+            out / "violations.csv",
+            out / "report.json",
+            out / "report.md",
+        ]
+        _write_csv(made[0], self.episodes)
+        _write_csv(made[1], self.violations, fields=list(_EVENT_FIELDS))
+        made[2].write_text(json.dumps(self.to_dict(), indent=2, default=_json_default) + "\n")
+        made[3].write_text(self.markdown())
+        if figures and self.trace is not None:
+            from ..viz.plotting import episode_errors_figure
+
+            made.append(episode_errors_figure(self, out / "episode_errors.png"))
+        return made
+
+    def to_dict(self) -> dict:
+        """Everything but the trace, JSON-ready."""
+        return {
+            "policy": self.policy,
+            "kind": self.kind,
+            "scenario": self.scenario,
+            "seeds": self.seeds,
+            "summary": self.summary,
+            "worst_seeds": self.worst(),
+            "episodes": self.episodes,
+            "violations": self.violations,
+        }
+
+    def to_pandas(self) -> dict:
+        """``{"summary", "episodes", "violations"}`` as pandas DataFrames (needs pandas)."""
+        try:
+            import pandas as pd
+        except ImportError:
+            raise ImportError(
+                "EvaluationReport.to_pandas needs pandas (pip install pandas)"
+            ) from None
+        return {
+            "summary": pd.DataFrame([{"policy": self.policy, **self.summary}]),
+            "episodes": pd.DataFrame(self.episodes),
+            "violations": pd.DataFrame(self.violations, columns=list(_EVENT_FIELDS)),
+        }
+
+
+_EVENT_FIELDS = ("seed", "time", "kind", "level", "edge", "agents", "margin", "distance")
+
+
+def _json_default(x):
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    raise TypeError(type(x).__name__)
+
+
+def _write_csv(path: Path, rows: list[dict], fields: list | None = None) -> None:
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields or (list(rows[0]) if rows else ["seed"]))
+        w.writeheader()
+        for r in rows:
+            w.writerow(
+                {k: ("-".join(map(str, v)) if isinstance(v, tuple) else v) for k, v in r.items()}
+            )
+
+
+def evaluate(
+    policy,
+    scenario: str | Scenario = "default",
+    episodes: int = 100,
+    seed: int = 0,
+    *,
+    batched: bool | None = None,
+    name: str | None = None,
+    on_error: str = "raise",
+    trace: bool = False,
+    **env_options,
+) -> EvaluationReport:
+    """Judge ``policy`` against PPC's envelope guarantees on seeded episodes.
+
+    Every policy sees the same episodes for the same ``(scenario, episodes, seed)``: one
+    per seed ``seed, seed + 1, ...``, each as ``parallel_env(scenario).reset(seed=s)``
+    would start it.
+
+    Parameters
+    ----------
+    policy : str, path, callable or object
+        A controller name (``"ppc"``, ``"gradient"``, ``"zero"``, ``"random"``); a callable
+        on the observation dict returning an action dict; a callable on the batched rows
+        ``(copies * N, obs_size) -> (copies * N, 6)`` with ``batched=True``; an object with
+        SB3-style ``predict`` (an SB3 model among them) or with ``act(obs_dict)``; a path to
+        an SB3 ``.zip`` or a run folder; ``"module:function"`` (see
+        :mod:`ppc_marl.evaluation.policy_spec`).
+    scenario : str or Scenario
+    episodes : int
+        Number of seeded episodes (>= 1).
+    seed : int
+        The first episode's seed.
+    batched : bool, optional
+        Declares a plain callable's form (default: dict form).
+    name : str, optional
+        The policy's name in the report.
+    on_error : {"raise", "fail"}
+        A policy raising, or returning NaN/inf, mid-episode: raise a ``PolicyError``
+        naming the policy, the seed, the step and the agent (default), or score that
+        episode as a failure and go on. A policy that cannot act on the scenario at all
+        (sizes) is refused before the first step either way.
+    trace : bool
+        Keep the first episode's normalized errors (for figures).
+    **env_options
+        Options of :class:`~ppc_marl.environments.batch.FormationBatchEnv` (for example
+        ``max_cycles``, ``terminate_on``); unknown ones raise.
+
+    Returns
+    -------
+    EvaluationReport
+
+    Raises
+    ------
+    PolicyError
+        See ``on_error``.
+    ValueError
+        Bad ``episodes``, ``seed``, scenario or env option.
+    """
+    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
+        raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
+    scn = load_scenario(scenario) if not isinstance(scenario, Scenario) else scenario
+    seeds = list(range(int(seed), int(seed) + int(episodes)))
+    probe = FormationBatchEnv(scn, n_copies=1, autoreset=False, **env_options)
+    judged = resolve_policy(policy, probe, batched=batched, name=name)
+    venv = (
+        probe
+        if judged.per_episode
+        else FormationBatchEnv(scn, n_copies=len(seeds), autoreset=False, **env_options)
+    )
+    res = run_episodes(judged, venv, seeds, on_error=on_error, trace=trace)
+    return EvaluationReport(
+        policy=judged.name,
+        kind=judged.kind,
+        scenario=scn.name,
+        seeds=seeds,
+        summary=summarize(res.rows),
+        episodes=res.rows,
+        violations=res.violations,
+        options={"scenario": scn, **env_options},
+        trace=res.trace,
+    )
+
+
+def compare(reports, reference: str = "ppc") -> str:
+    """The reports' summaries side by side, the ``reference`` controller's row first.
+
+    When no report is the reference's, it is evaluated on the first report's scenario,
+    seeds and env options. Every report must have the same scenario and seeds (else the
+    rows would not be comparable: ``ValueError``). Returns a markdown table.
+    """
+    reports = list(reports)
+    if not reports:
+        raise ValueError("compare needs at least one report")
+    first = reports[0]
+    for r in reports[1:]:
+        if r.scenario != first.scenario or r.seeds != first.seeds:
+            raise ValueError(
+                f"compare: {r.policy!r} ran {r.scenario} seeds {r.seeds[0]}..{r.seeds[-1]}, "
+                f"{first.policy!r} {first.scenario} seeds {first.seeds[0]}..{first.seeds[-1]}"
+            )
+    ref = [r for r in reports if r.kind == "analytic" and r.policy == reference]
+    if not ref:
+        opts = dict(first.options)
+        scn = opts.pop("scenario", first.scenario)
+        ref = [evaluate(reference, scn, len(first.seeds), first.seeds[0], **opts)]
+        reports = ref + reports
+    ordered = ref[:1] + [r for r in reports if r is not ref[0]]
+    rows = {}
+    for r in ordered:
+        label = f"{r.policy} (reference)" if r is ref[0] else r.policy
+        rows[label] = r.summary
+    return markdown_table(rows)
