@@ -14,6 +14,7 @@ process's peak resident set (VmHWM).
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
 import subprocess
@@ -123,6 +124,44 @@ def vmas_rate(copies: int, seconds: float) -> float | None:
         env.step(actions)
         n += 1
     return n * copies * 4 / (time.perf_counter() - t0)
+
+
+def judge_overhead(copies: int, cycles: int) -> dict:
+    """``evaluate`` against a bare ``FormationBatchEnv.step`` loop, same copies, same
+    batched policy (PPC from the observations), the policy's calls timed and left out of
+    both: seconds per step of each, and their ratio."""
+    import ppc_marl
+
+    def timed(policy):
+        spent = [0.0]
+
+        def act(rows):
+            t = time.perf_counter()
+            out = policy.predict(rows)[0]
+            spent[0] += time.perf_counter() - t
+            return out
+
+        act.batched = True
+        return act, spent
+
+    opts = {"max_cycles": cycles, "terminate_on": ()}
+    venv = ppc_marl.FormationBatchEnv("default", n_copies=copies, autoreset=False, **opts)
+    ppc_marl.evaluate("ppc", "default", 2, max_cycles=5)  # warm every kernel of the judge
+    best_env = best_judge = math.inf
+    for _ in range(3):
+        act, spent = timed(ppc_marl.PPCPolicy(venv))
+        t0 = time.perf_counter()
+        venv.seed_copies(range(copies))
+        obs = venv.reset()
+        for _ in range(cycles):
+            obs, *_ = venv.step(act(obs))
+        best_env = min(best_env, (time.perf_counter() - t0 - spent[0]) / cycles)
+        act, spent = timed(ppc_marl.PPCPolicy(venv))
+        t0 = time.perf_counter()
+        rep = ppc_marl.evaluate(act, "default", copies, 0, **opts)
+        best_judge = min(best_judge, (time.perf_counter() - t0 - spent[0]) / cycles)
+        assert rep.summary["episodes"] == copies
+    return {"env_step_s": best_env, "judge_step_s": best_judge, "ratio": best_judge / best_env}
 
 
 def tree_per_agent_step(n_agents: int, periods: int) -> float:
@@ -282,6 +321,20 @@ def run_bench(out: str | Path | None = "results/bench.json", quick: bool = False
             (f"VMAS navigation 4 agents, {copies} envs, CPU, fixed random actions", vmas, "1/s")
         )
         rows.append(("ratio FormationBatchEnv (random) / VMAS (target >= 2)", rand / vmas, "x"))
+
+    judge = _child("judge_overhead", 256 if quick else 1024, 100 if quick else 200)
+    res["judge_overhead"] = judge
+    rows.append(
+        (
+            "evaluate(batched policy) per step, policy calls excluded",
+            judge["judge_step_s"] * 1e3,
+            "ms",
+        )
+    )
+    rows.append(
+        ("  FormationBatchEnv.step loop, same copies and policy", judge["env_step_s"] * 1e3, "ms")
+    )
+    rows.append(("  ratio judge / env step (target <= 1.5)", judge["ratio"], "x"))
 
     per = {n: _child("tree_per_agent_step", n, 2000 if n < 100 else 100) for n in (10, 1000)}
     res["per_agent_step_s"] = {str(k): v for k, v in per.items()}

@@ -25,6 +25,7 @@ from stable_baselines3.common.vec_env import VecMonitor
 
 import ppc_marl
 import ppc_marl.evaluation.judge as evaluation
+import ppc_marl.evaluation.policy_spec as policy_spec
 import ppc_marl.rl.training as training
 from ppc_marl.cli import main as cli_main
 from ppc_marl.rl.residual import ResidualVecEnv, residual_action
@@ -62,7 +63,7 @@ def _light_torch():
     before = torch.get_num_threads()
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(training, "_set_threads", _one_thread)
-        mp.setattr(evaluation, "_torch_threads", _one_thread)
+        mp.setattr(policy_spec, "_torch_threads", _one_thread)
         torch.set_num_threads(1)
         yield
     torch.set_num_threads(before)
@@ -287,12 +288,20 @@ def test_residual_beta_is_validated():
 
 
 # ---------------------------------------------------------------------------- evaluation
-ROW_KEYS = set(evaluation.METRICS) | {"policy", "kind", "scenario", "seed", "steps"}
+ROW_KEYS = set(evaluation.METRICS) | {
+    "policy",
+    "kind",
+    "scenario",
+    "seed",
+    "steps",
+    "policy_error",
+}
 
 
 def test_ppc_holds_and_zero_does_not():
-    rows, rec = evaluation.evaluate_policy("ppc", "default", seeds=range(3))
-    assert rec is None
+    report = ppc_marl.evaluate("ppc", "default", episodes=3, seed=0)
+    assert report.trace is None  # no trace unless asked
+    rows = report.episodes
     assert [r["seed"] for r in rows] == [0, 1, 2]
     steps = ppc_marl.load_scenario("default").n_steps  # 10 s / 20 ms
     for r in rows:
@@ -304,7 +313,9 @@ def test_ppc_holds_and_zero_does_not():
         assert r["edge_steps_inside"] == 1.0
         assert 0 < r["min_margin"] <= 1
         assert r["integral_u2"] > 0
-    zero, _ = evaluation.evaluate_policy("zero", "default", seeds=range(3))
+        assert r["policy_error"] is None
+    assert report.violations == []
+    zero = ppc_marl.evaluate("zero", "default", episodes=3, seed=0).episodes
     for r in zero:
         assert set(r) == ROW_KEYS
         assert r["policy"] == "zero"
@@ -316,7 +327,10 @@ def test_ppc_holds_and_zero_does_not():
 def test_evaluation_episodes_are_the_parallel_envs_seeded_episodes():
     """Each row's episode is ``parallel_env().reset(seed=seed)`` under the same policy."""
     seeds, cycles = [5, 6], 100
-    rows, _ = evaluation.evaluate_policy("ppc", "default", seeds=seeds, max_cycles=cycles)
+    # seeds are consecutive: one evaluate call covers them
+    rows = ppc_marl.evaluate(
+        "ppc", "default", episodes=len(seeds), seed=seeds[0], max_cycles=cycles
+    ).episodes
     scn = ppc_marl.load_scenario("default")
     for row, s in zip(rows, seeds, strict=True):
         env = ppc_marl.parallel_env("default", max_cycles=cycles)
@@ -339,9 +353,8 @@ def test_evaluation_episodes_are_the_parallel_envs_seeded_episodes():
 
 @pytest.mark.parametrize("algo", ["ppo", "residual_ppo", "sac"])
 def test_evaluate_a_trained_model_folder(runs, algo):
-    rows, _ = evaluation.evaluate_policy(
-        str(runs[algo]), "default", seeds=range(2), max_cycles=CYCLES
-    )
+    report = ppc_marl.evaluate(str(runs[algo]), "default", episodes=2, seed=0, max_cycles=CYCLES)
+    rows = report.episodes
     assert len(rows) == 2
     for r in rows:
         assert set(r) == ROW_KEYS
@@ -350,12 +363,19 @@ def test_evaluate_a_trained_model_folder(runs, algo):
         assert all(math.isfinite(r[k]) for k in ("return", "integral_u2", "min_margin"))
 
 
-def test_load_policy_rejects_an_unknown_spec(tmp_path):
+def test_resolve_policy_rejects_an_unknown_spec(tmp_path):
+    from ppc_marl.evaluation import resolve_policy
+
     venv = SharedPolicyVecEnv("default")
-    with pytest.raises(ValueError, match="no_such_policy"):
-        evaluation.load_policy("no_such_policy", venv)
-    with pytest.raises(ValueError, match="not_a_model"):
-        evaluation.load_policy(str(tmp_path / "not_a_model"), venv)
+    with pytest.raises(ppc_marl.PolicyError, match="no_such_policy"):
+        resolve_policy("no_such_policy", venv)
+    with pytest.raises(ppc_marl.PolicyError, match="not_a_model"):
+        resolve_policy(str(tmp_path / "not_a_model"), venv)
+    # a .zip that is not there, or a run folder without model.zip
+    with pytest.raises(ppc_marl.PolicyError, match="no model file"):
+        resolve_policy(str(tmp_path / "missing.zip"), venv)
+    with pytest.raises(ppc_marl.PolicyError, match="no model file"):
+        resolve_policy(str(tmp_path), venv)
 
 
 def _read_csv(path: Path) -> list[dict]:

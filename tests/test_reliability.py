@@ -255,11 +255,11 @@ def test_scenario_edits_give_a_scenario_or_name_the_field(tmp_path_factory, wher
 
 # ---------------------------------------------------------------------- the judge
 def test_a_diverged_episode_is_never_held():
-    from ppc_marl.evaluation.judge import evaluate_policy
-
     scn = ppc_marl.load_scenario("default", sinusoid_amplitude=[1e300, 1e300], bias=[1e300, 1e300])
-    rows, _ = evaluate_policy("ppc", scn, [0, 1])
-    for r in rows:
+    report = ppc_marl.evaluate("ppc", scn, episodes=2, seed=0)
+    assert [r["seed"] for r in report.episodes] == [0, 1]
+    for r in report.episodes:
+        assert r["diverged"] is True
         assert r["envelopes_held"] is False
         assert r["edge_steps_inside"] < 1.0
         assert r["final_in_band"] is False

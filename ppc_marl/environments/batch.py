@@ -190,6 +190,17 @@ class FormationBatchEnv:
         self.reset_infos = [{} for _ in range(self.num_envs)]
         return obs.reshape(self.num_envs, -1)
 
+    def freeze(self, copies) -> None:
+        """Stop stepping ``copies`` until the next ``reset()``, as if their episodes had
+        ended (``autoreset=False`` only): their state, monitor and observations stay as
+        they are. The judge freezes a copy whose policy failed."""
+        if self.autoreset:
+            raise RuntimeError("freeze() needs autoreset=False (a finished copy would restart)")
+        idx = np.asarray(copies, dtype=np.int64)
+        if idx.size and (idx.min() < 0 or idx.max() >= self.n_copies):
+            raise ValueError(f"freeze: copies must be in [0, {self.n_copies}), got {idx.tolist()}")
+        self._frozen[idx] = True
+
     def _check_failed(self, failed, copies) -> None:
         if failed.any():
             raise ValueError(

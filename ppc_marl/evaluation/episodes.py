@@ -92,9 +92,9 @@ def _check_actions(out, judged: JudgedPolicy, seeds, step: int, n: int, shape) -
     """The policy's output as (B * N, 6) float64, or a PolicyError naming what is wrong."""
     a = np.asarray(out)
     if a.shape != shape:
-        where = "on the first observations" if step == 0 else f"at step {step}"
+        where = " on the first observations" if step == 0 else ""
         raise PolicyError(
-            f"policy {judged.name!r} returned actions of shape {a.shape} {where}; expected "
+            f"policy {judged.name!r} returned actions of shape {a.shape}{where}; expected "
             f"{shape} (one 6-vector per agent of each copy, {n} agents)"
         )
     if a.dtype.kind not in "fiu":
@@ -132,12 +132,13 @@ def _dict_call(judged: JudgedPolicy, obs: np.ndarray, n: int) -> np.ndarray:
 def _act(judged: JudgedPolicy, obs, seeds, step: int, n: int) -> np.ndarray:
     """Call the policy on ``obs`` (B * N, size); errors name the policy, seed(s) and step."""
     shape = (obs.shape[0], 6)
+    who = f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}..{seeds[-1]}"
     try:
         out = _dict_call(judged, obs, n) if judged.per_episode else judged.act(obs)
-    except PolicyError:
-        raise
+        return _check_actions(out, judged, seeds, step, n, shape)
+    except PolicyError as exc:
+        raise PolicyError(f"{exc} ({who}, step {step})") from None
     except Exception as exc:
-        who = f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}..{seeds[-1]}"
         if step == 0:
             raise PolicyError(
                 f"policy {judged.name!r} failed on the first observations (shape "
@@ -146,7 +147,6 @@ def _act(judged: JudgedPolicy, obs, seeds, step: int, n: int) -> np.ndarray:
         raise PolicyError(
             f"policy {judged.name!r} raised at step {step} ({who}): {type(exc).__name__}: {exc}"
         ) from exc
-    return _check_actions(out, judged, seeds, step, n, shape)
 
 
 def _drive(judged, venv: FormationBatchEnv, seeds, on_error: str, trace: dict | None) -> _Totals:
@@ -163,7 +163,6 @@ def _drive(judged, venv: FormationBatchEnv, seeds, on_error: str, trace: dict | 
         except PolicyError as exc:
             if on_error == "raise" or step == 0:
                 raise
-            a = np.zeros((b * n, 6))
             for c in np.flatnonzero(alive):
                 tot.error[c] = str(exc)
             alive[:] = False
@@ -177,10 +176,11 @@ def _drive(judged, venv: FormationBatchEnv, seeds, on_error: str, trace: dict | 
             )
             if on_error == "raise":
                 raise PolicyError(msg)
-            for c in set((bad // n).tolist()):
-                if alive[c]:
-                    tot.error[c] = msg
-                    alive[c] = False
+            failed = [c for c in sorted(set((bad // n).tolist())) if alive[c]]
+            for c in failed:
+                tot.error[c] = msg
+                alive[c] = False
+            venv.freeze(failed)  # scored up to its failure: never stepped again
             a = np.where(np.isfinite(a), a, 0.0)
             if not alive.any():
                 break
@@ -253,7 +253,7 @@ def _events(venv: FormationBatchEnv, c: int, seed: int) -> list[dict]:
 def _event(seed, time, kind, level, edge, pair, margin) -> dict:
     return {
         "seed": int(seed),
-        "time": float(time),
+        "time": round(float(time), 10),  # a sum of physics steps: drop the rounding noise
         "kind": kind,
         "level": level,
         "edge": int(edge),

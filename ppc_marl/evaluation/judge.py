@@ -14,7 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..environments.batch import FormationBatchEnv
 from ..scenario import Scenario, load_scenario
+from .policy_spec import resolve_policy
 from .report import COLUMNS, EvaluationReport, evaluate, markdown_table
 
 __all__ = ["run_evaluation", "guarantee_map", "find_models", "default_models", "METRICS"]
@@ -152,11 +154,16 @@ def run_evaluation(
     if policies is None:
         policies = ["ppc", "gradient", "zero", *find_models(models_root)[0]]
     seeds = list(range(seed, seed + episodes))
+    # every policy resolved (and refused) before anything runs
+    judged = {}
+    for scn_name in scenarios:
+        probe = FormationBatchEnv(load_scenario(scn_name), n_copies=1, autoreset=False)
+        judged[scn_name] = [resolve_policy(spec, probe) for spec in policies]
     reports: list[EvaluationReport] = []
     records = {}
     for scn_name in scenarios:
-        for spec in tqdm(policies, desc=f"evaluate {scn_name}", unit="policy"):
-            rep = evaluate(spec, scn_name, episodes, seed, trace=True, on_error=on_error)
+        for pol in tqdm(judged[scn_name], desc=f"evaluate {scn_name}", unit="policy"):
+            rep = evaluate(pol, scn_name, episodes, seed, trace=True, on_error=on_error)
             reports.append(rep)
             records[(scn_name, rep.policy)] = rep.trace
     rows = [r for rep in reports for r in rep.episodes]

@@ -14,8 +14,10 @@
 * an object with ``act(obs_dict)`` (dict form);
 * a path to an SB3 ``.zip`` or to a run folder holding ``model.zip`` (and ``config.yaml``,
   as ``ppc-marl train`` writes: ``algo`` ``ppo``, ``residual_ppo`` or ``sac``);
-* ``"module:function"`` or ``"path/to/file.py:function"``: the function is called with
-  the scenario (or with nothing, if it takes no argument) and returns any of the above.
+* ``"module:function"`` or ``"path/to/file.py:function"``: the function (or class) is
+  called with the scenario, with an env of it if its one parameter is named ``env`` (so
+  ``ppc_marl.policies:PPCPolicy`` works), or with nothing if it takes no argument, and
+  returns any of the above.
 
 and returns a :class:`JudgedPolicy`: a batched ``act(rows) -> actions``. Dict policies
 are judged one episode at a time (``per_episode``): a stateful dict policy sees one
@@ -189,7 +191,7 @@ def _from_spec(spec: str, env, name: str | None) -> JudgedPolicy:
     if path.suffix == ".zip" or path.is_dir():
         return _from_model_file(path, env, name, spec)
     if ":" in spec:
-        made = _call_factory(spec, env.scenario)
+        made = _call_factory(spec, env)
         judged = resolve_policy(made, env, name=name or spec.rsplit(":", 1)[1])
         return JudgedPolicy(**{**judged.__dict__, "spec": spec})
     raise PolicyError(
@@ -198,7 +200,7 @@ def _from_spec(spec: str, env, name: str | None) -> JudgedPolicy:
     )
 
 
-def _call_factory(spec: str, scenario):
+def _call_factory(spec: str, env):
     target, attr = spec.rsplit(":", 1)
     try:
         if target.endswith(".py"):
@@ -227,7 +229,11 @@ def _call_factory(spec: str, scenario):
             f"policy {spec!r}: {attr}() must take no argument or one (the scenario), "
             f"it takes {len(takes)}"
         )
-    return fn(scenario) if takes else fn()
+    if not takes:
+        return fn()
+    # one argument: the env when it is named so (a policy class such as PPCPolicy), else
+    # the scenario
+    return fn(env) if takes[0].name == "env" else fn(env.scenario)
 
 
 def _model_class(zip_path: Path, algo: str | None):
