@@ -75,7 +75,12 @@ __all__ = [
 def __getattr__(name: str):
     # SharedPolicyVecEnv needs stable-baselines3 (the "rl" extra): imported on first use
     if name == "SharedPolicyVecEnv":
-        from .rl.vec_env import SharedPolicyVecEnv
-
+        try:
+            from .rl.vec_env import SharedPolicyVecEnv
+        except ModuleNotFoundError as exc:
+            raise ModuleNotFoundError(
+                f"SharedPolicyVecEnv needs the rl extra ({exc.name} is missing): "
+                "pip install 'ppc_marl[rl]'; FormationBatchEnv is the same env without it"
+            ) from exc
         return SharedPolicyVecEnv
     raise AttributeError(f"module 'ppc_marl' has no attribute {name!r}")

@@ -182,13 +182,14 @@ def tree_per_agent_step(n_agents: int, periods: int) -> float:
     return best / (periods * n_agents)
 
 
-def paper_run(method: str) -> dict:
+def paper_run(method: str, rtol: float | None = None, atol: float | None = None) -> dict:
     """10 s of ``paper_n4`` (the ``ppc-marl paper`` run): wall seconds, rhs evaluations."""
     import ppc_marl
 
-    ppc_marl.simulate("paper_n4", duration=0.01, method=method)  # warm-up (compile)
+    tol = {"rtol": rtol, "atol": atol}
+    ppc_marl.simulate("paper_n4", duration=0.01, method=method, **tol)  # warm-up (compile)
     t0 = time.perf_counter()
-    roll = ppc_marl.simulate("paper_n4", duration=10.0, method=method)
+    roll = ppc_marl.simulate("paper_n4", duration=10.0, method=method, **tol)
     return {
         "wall_s": time.perf_counter() - t0,
         "rhs_evaluations": roll.stats["rhs_evaluations"],
@@ -256,8 +257,20 @@ def run_bench(out: str | Path | None = "results/bench.json", quick: bool = False
     copies = 256 if quick else 1024
     rows: list[tuple[str, float | None, str]] = []
     res: dict = {"command": "ppc-marl bench" + (" --quick" if quick else ""), "machine": _machine()}
+    _first_use_rows(res, rows)
+    _continuous_rows(res, rows)
+    _env_rows(res, rows, rounds, secs, copies, quick)
+    _scaling_and_memory_rows(res, rows)
+    _print_table(res, rows)
+    if out is not None:
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        Path(out).write_text(json.dumps(res, indent=2) + "\n")
+        print(f"wrote {out}")
+    return res
 
-    # cold and warm first use, each in a fresh process
+
+def _first_use_rows(res: dict, rows: list) -> None:
+    """Cold and warm first use, each in a fresh process."""
     comp = {}
     for what in ("parallel_env", "batch_env", "simulate"):
         with tempfile.TemporaryDirectory() as cache:  # each from an empty cache of its own
@@ -280,19 +293,32 @@ def run_bench(out: str | Path | None = "results/bench.json", quick: bool = False
         )
         rows.append((f"import to {label}, warm cache", comp[what]["warm_cache_s"], "s"))
 
-    # continuous time: the paper run against the solve_ivp reference
+
+def _continuous_rows(res: dict, rows: list) -> None:
+    """The paper run in continuous time against the solve_ivp reference."""
+    from .rollout.simulator import DEFAULT_ATOL, DEFAULT_RTOL
+
     ours = _child("paper_run", "continuous")
     ref = _child("paper_run", "solve_ivp")
-    res["paper_n4_10s"] = {"continuous": ours, "solve_ivp": ref}
-    rows.append(("paper_n4 10 s, continuous (adaptive): wall (target <= 3 s)", ours["wall_s"], "s"))
+    same = _child("paper_run", "solve_ivp", DEFAULT_RTOL, DEFAULT_ATOL)
+    res["paper_n4_10s"] = {"continuous": ours, "solve_ivp": ref, "solve_ivp_same_tol": same}
+    tol = f"rtol={DEFAULT_RTOL:g}, atol={DEFAULT_ATOL:g}"
+    rows.append((f"paper_n4 10 s, continuous ({tol}): wall (target <= 3 s)", ours["wall_s"], "s"))
     rows.append(("  right-hand-side evaluations", ours["rhs_evaluations"], ""))
-    rows.append(("paper_n4 10 s, solve_ivp DOP853 rtol=atol=1e-8: wall", ref["wall_s"], "s"))
-    rows.append(("  right-hand-side evaluations", ref["rhs_evaluations"], ""))
-    rows.append(
-        ("ratio solve_ivp / continuous wall (target >= 20)", ref["wall_s"] / ours["wall_s"], "x")
-    )
+    for label, r in (("rtol=atol=1e-8 (its default)", ref), (tol, same)):
+        rows.append((f"paper_n4 10 s, solve_ivp DOP853 {label}: wall", r["wall_s"], "s"))
+        rows.append(("  right-hand-side evaluations", r["rhs_evaluations"], ""))
+        rows.append(
+            (
+                "  ratio solve_ivp / continuous wall (target >= 20)",
+                r["wall_s"] / ours["wall_s"],
+                "x",
+            )
+        )
 
-    # the envs against their peers, fresh processes, alternating windows
+
+def _env_rows(res: dict, rows: list, rounds: int, secs: float, copies: int, quick: bool) -> None:
+    """The envs against their peers (fresh processes, alternating windows), the judge."""
     env_sps, mpe = _alternate(("parallel_env_rate", secs), ("mpe2_rate", secs), rounds)
     res["env_steps_per_s"] = {"ppc_marl_default_ppc": env_sps, "mpe2_simple_spread_n3": mpe}
     rows.append(("ParallelEnv default, PPC acting: env-steps/s", env_sps, "1/s"))
@@ -336,6 +362,9 @@ def run_bench(out: str | Path | None = "results/bench.json", quick: bool = False
     )
     rows.append(("  ratio judge / env step (target <= 1.5)", judge["ratio"], "x"))
 
+
+def _scaling_and_memory_rows(res: dict, rows: list) -> None:
+    """Per-agent cost against team size; peak memory."""
     per = {n: _child("tree_per_agent_step", n, 2000 if n < 100 else 100) for n in (10, 1000)}
     res["per_agent_step_s"] = {str(k): v for k, v in per.items()}
     rows.append(("random tree N=10: time per agent-step (PPC zoh)", per[10] * 1e6, "us"))
@@ -355,14 +384,11 @@ def run_bench(out: str | Path | None = "results/bench.json", quick: bool = False
     rows.append(("peak RSS, FormationBatchEnv 1024 x 4 (process)", mem["batch_env_1024x4"], "MB"))
     rows.append(("  of which imports alone (ppc_marl)", mem["imports_core"], "MB"))
 
+
+def _print_table(res: dict, rows: list) -> None:
     print(f"command: {res['command']}")
     print("machine: " + ", ".join(f"{k}={v}" for k, v in res["machine"].items()))
     w = max(len(r[0]) for r in rows)
     print(f"{'benchmark':<{w}}  {'value':>12}  unit")
     for name, val, unit in rows:
         print(f"{name:<{w}}  {val:>12.4g}  {unit}")
-    if out is not None:
-        Path(out).parent.mkdir(parents=True, exist_ok=True)
-        Path(out).write_text(json.dumps(res, indent=2) + "\n")
-        print(f"wrote {out}")
-    return res

@@ -16,6 +16,10 @@ from pathlib import Path
 __all__ = ["main", "UsageError"]
 
 
+#: Top-level modules of the ``rl`` extra (a missing one is a one-line error).
+RL_EXTRA = ("stable_baselines3", "torch", "yaml")
+
+
 class UsageError(Exception):
     """A bad command line, reported as one line with exit status 2."""
 
@@ -147,6 +151,12 @@ def cmd_check(args) -> int:
     return 0 if ok else 1
 
 
+def _have_rl_extra() -> bool:
+    import importlib.util
+
+    return all(importlib.util.find_spec(m) is not None for m in RL_EXTRA)
+
+
 def cmd_evaluate(args) -> int:
     from .evaluation.judge import find_models, run_evaluation
 
@@ -163,6 +173,13 @@ def cmd_evaluate(args) -> int:
                 "source tree); evaluating the analytic policies only",
                 file=sys.stderr,
             )
+        if models and not _have_rl_extra():
+            print(
+                f"note: skipping the {len(models)} shipped models: loading them needs the rl "
+                "extra (pip install 'ppc_marl[rl]')",
+                file=sys.stderr,
+            )
+            models = []
         policies = ["ppc", "gradient", "zero", *models]
     policies = [*policies, *(p for p in args.policy if p not in policies)]
     t0 = time.perf_counter()
@@ -271,12 +288,18 @@ def _positive(kind):
 def build_parser() -> argparse.ArgumentParser:
     """The ``ppc-marl`` argument parser (choices derived from the registries)."""
     from .controllers import names as controller_names
-    from .rl.options import add_train_arguments
-    from .rollout.simulate import SIMULATE_METHODS
 
     controllers = list(controller_names())
     p = argparse.ArgumentParser(prog="ppc-marl", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
+    _add_simulation_commands(sub, controllers)
+    _add_policy_commands(sub, controllers)
+    _add_tool_commands(sub, controllers)
+    return p
+
+
+def _add_simulation_commands(sub, controllers: list) -> None:
+    from .rollout.simulate import SIMULATE_METHODS
 
     sp = sub.add_parser("paper", help="reproduce the paper's simulation (Figs. 2-6, CSV)")
     sp.add_argument("--out", default="results/paper", help="output folder")
@@ -314,6 +337,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sc.add_argument("--skip-env", action="store_true", help="only the scenario checks")
     sc.set_defaults(func=cmd_check)
+
+
+def _add_policy_commands(sub, controllers: list) -> None:
+    from .rl.options import add_train_arguments
 
     se = sub.add_parser("evaluate", help="judge policies against PPC's envelope guarantees")
     se.add_argument("--out", default="results/evaluate")
@@ -379,6 +406,8 @@ def build_parser() -> argparse.ArgumentParser:
     sr.add_argument("--out", default="results/render.gif")
     sr.set_defaults(func=cmd_render)
 
+
+def _add_tool_commands(sub, controllers: list) -> None:
     sl = sub.add_parser("scenarios", help="list the shipped scenarios")
     sl.set_defaults(func=cmd_scenarios)
 
@@ -386,7 +415,6 @@ def build_parser() -> argparse.ArgumentParser:
     sb.add_argument("--out", default="results/bench.json")
     sb.add_argument("--quick", action="store_true", help="fewer repetitions")
     sb.set_defaults(func=cmd_bench)
-    return p
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -396,6 +424,15 @@ def main(argv: list[str] | None = None) -> int:
     except (UsageError, ValueError, TypeError, FileNotFoundError, FileExistsError) as exc:
         # bad input (a scenario, a value): one line, not a traceback
         print(f"ppc-marl {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as exc:
+        if exc.name not in RL_EXTRA:
+            raise
+        print(
+            f"ppc-marl {args.command}: error: this needs the rl extra ({exc.name} is "
+            "missing): pip install 'ppc_marl[rl]'",
+            file=sys.stderr,
+        )
         return 2
 
 

@@ -308,17 +308,18 @@ class FormationBatchEnv:
                 self._check_failed(eng.start(finished, obs), finished)
             else:
                 self._frozen[finished] = True
-            trunc_l = truncated.tolist()
-            costs = self.last_costs
-            for c in finished.tolist():
+            ended = finished.tolist()
+            trunc_l = truncated[finished].tolist()
+            costs_l = self.last_costs[finished].tolist()
+            for c, tr, cost in zip(ended, trunc_l, costs_l, strict=True):
                 why = None if codes[c] == 0 else REASONS[codes[c]]
+                base = c * n
                 for i in range(n):
-                    e = c * n + i
-                    infos[e] = {
-                        "terminal_observation": ends[e],
-                        "TimeLimit.truncated": trunc_l[c],
+                    infos[base + i] = {
+                        "terminal_observation": ends[base + i],
+                        "TimeLimit.truncated": tr,
                         "termination_reason": why,
-                        "cost": float(costs[c, i]),
+                        "cost": cost[i],
                     }
         dones = np.repeat(done | frozen, n)
         return obs.reshape(self.num_envs, size), rewards, dones, infos

@@ -30,6 +30,7 @@ from ..core.records import (
     Count,
 )
 from ..environments.batch import FormationBatchEnv
+from ..task.termination import R_SINGULARITY
 from .policy_spec import JudgedPolicy, PolicyError
 
 __all__ = ["EpisodeResults", "run_episodes", "ON_ERROR"]
@@ -63,6 +64,7 @@ class _Totals:
         self.final_d = np.zeros(b)
         self.final_q = np.zeros(b)
         self.error = [None] * b  # the policy's failure, per copy
+        self.reason = np.zeros(b, np.int64)  # termination reason code of each copy
         self.n, self.m = n, m
 
     def add(self, venv: FormationBatchEnv, rew: np.ndarray, alive: np.ndarray) -> None:
@@ -188,6 +190,8 @@ def _drive(judged, venv: FormationBatchEnv, seeds, on_error: str, trace: dict | 
         tot.add(venv, rew, alive)
         if trace is not None and alive[0]:
             _trace_step(trace, venv, tot.steps[0])
+        ended = alive & venv.last_done
+        tot.reason[ended] = venv.last_reason_codes[ended]
         alive &= ~venv.last_done
         step += 1
     return tot
@@ -274,8 +278,9 @@ def _rows(judged, venv, seeds, tot: _Totals) -> list[dict]:
         coll = bool(np.isfinite(me[:, ME_T_COLL]).any())
         conn = bool(np.isfinite(me[:, ME_T_CONN]).any())
         diverged = bool(mon.counts[c, Count.DIVERGED] > 0)
+        singular = bool(tot.reason[c] == R_SINGULARITY)
         failed = tot.error[c] is not None
-        bad = exited or coll or conn or diverged or failed
+        bad = exited or coll or conn or diverged or singular or failed
         steps = int(tot.steps[c])
         final_ok = bool(tot.final_band[c]) and not bad
         rows.append(
@@ -289,6 +294,7 @@ def _rows(judged, venv, seeds, tot: _Totals) -> list[dict]:
                 "collision": coll,
                 "connectivity_loss": conn,
                 "diverged": diverged,
+                "singular": singular,
                 "min_margin": float(min(me[:, ME_MIN_MP].min(), me[:, ME_MIN_MQ].min()))
                 if not diverged
                 else -math.inf,

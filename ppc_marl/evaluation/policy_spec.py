@@ -259,19 +259,18 @@ def _from_model_file(path: Path, env, name: str | None, spec: str) -> JudgedPoli
     folder, zip_path = (path, path / "model.zip") if path.is_dir() else (path.parent, path)
     if not zip_path.is_file():
         raise PolicyError(f"policy {spec!r}: no model file {zip_path}")
+    try:
+        import stable_baselines3  # noqa: F401
+        import yaml
+    except ImportError:
+        raise PolicyError(
+            f"policy {spec!r}: loading a model needs the rl extra (stable-baselines3, torch, "
+            "pyyaml): pip install 'ppc_marl[rl]'"
+        ) from None
     cfg_file = folder / "config.yaml"
     cfg = {}
     if cfg_file.is_file() and zip_path.name == "model.zip":
-        import yaml
-
         cfg = yaml.safe_load(cfg_file.read_text()) or {}
-    try:
-        import stable_baselines3  # noqa: F401
-    except ImportError:
-        raise PolicyError(
-            f"policy {spec!r}: loading a model needs stable-baselines3 and torch: "
-            "pip install 'ppc_marl[rl]'"
-        ) from None
     _torch_threads()
     algo = cfg.get("algo")
     model = _model_class(zip_path, algo).load(zip_path, device="cpu")

@@ -20,11 +20,23 @@ __all__ = ["EvaluationReport", "evaluate", "compare", "COLUMNS", "summarize", "m
 
 #: Summary columns: (key, header, how episodes aggregate, meaning).
 COLUMNS = (
-    ("envelopes_held", "held", "fraction", "no envelope left, no collision, no lost link"),
+    (
+        "envelopes_held",
+        "held",
+        "fraction",
+        "no envelope left, no collision, no lost link, no divergence or singularity, "
+        "no policy failure",
+    ),
     ("edge_steps_inside", "edge-steps in", "mean", "fraction of (edge, step) pairs inside"),
     ("collision", "collision", "fraction", "an edge at or below d_col"),
     ("connectivity_loss", "conn. loss", "fraction", "an edge at or beyond d_con"),
     ("diverged", "diverged", "fraction", "the state became non-finite or degenerate"),
+    (
+        "singular",
+        "singular",
+        "fraction",
+        "ended at the Euler singularity (the run cannot be judged beyond it)",
+    ),
     (
         "min_margin",
         "min margin",

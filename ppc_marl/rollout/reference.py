@@ -39,61 +39,22 @@ def run_solve_ivp(sim, controller, n_periods, record_every, options, rtol, atol,
     from scipy.integrate import solve_ivp  # here: 20 MB of imports only this path needs
 
     scn = sim.scenario
-    n, m = scn.n_agents, scn.n_edges
-    law = sim.law(controller, options)
-    params, mem_b = law.params, law.mem[0]
-    own_envelope = law.mem.shape[2] > 0
-    setup = sim.setup
-    physics = setup.physics
-    plant, gust = sim.plant[0], sim.gust[0]
-    counts = sim.counts[0]
-    me, ma = sim.batch.monitor.edge[0], sim.batch.monitor.agent[0]
-    w = new_work(n, m, max(scn.graph.max_degree, 1))
-    u = np.zeros((n, 6))
-    dx = np.zeros((n, NX))
-    mp, mq = np.zeros(m), np.zeros(m)
-    own = np.zeros((n, 6))
-    team_eval(0, sim.x[0], 0.0, params, mem_b, setup, w, u)  # the law's memory at t = 0
+    n = scn.n_agents
+    loop = _ReferenceLoop(sim, controller, options)
 
-    def control(x, t):
-        team_eval(1, x, t, params, mem_b, setup, w, u)
-        counts[Count.HELD_P] += w.held[0, 0]
-        counts[Count.HELD_Q] += w.held[0, 1]
-        counts[Count.HELD_V] += w.held[0, 2]
-        nsat = saturate(u, physics.u_max)
-        counts[Count.SAT_COMPONENTS] += nsat
-        counts[Count.SAT_EVALS] += nsat > 0
-        counts[Count.EVALS] += 1
-        return u
+    def margin_event(t, y):  # scipy reads its options off the function
+        return loop.margins(t, y)
 
-    def rhs(t, y):
-        x = y.reshape(n, NX)
-        rhs_at_time(x, control(x, t), t, plant, gust, physics.gravity, dx)
-        return dx.ravel().copy()
-
-    def margins(t, y):
-        x = np.ascontiguousarray(y.reshape(n, NX))
-        margins_at(x, t, setup, w, mp, mq)
-        np.minimum(me[:, ME_MIN_MP], mp, out=me[:, ME_MIN_MP])
-        np.minimum(me[:, ME_MIN_MQ], mq, out=me[:, ME_MIN_MQ])
-        val = min(mp.min(), mq.min())
-        if own_envelope:
-            team_eval(2, x, t, params, mem_b, setup, w, own)
-            np.minimum(ma[:, MA_MIN_MV], own[:, 0], out=ma[:, MA_MIN_MV])
-            val = min(val, own[:, 0].min())
-        return val
-
-    margin_event = margins
     margin_event.terminal = stop
     margin_event.direction = -1
-
     rng = np.random.default_rng()
+    gusts = sim.setup.physics.gust_decay >= 0
     period = scn.control_period
     rec_t = [0.0]
     rec_x = [sim.x[0].copy()]
     y = sim.x[0].ravel().copy()
-    chunk = 1 if physics.gust_decay >= 0 else n_periods
-    margins(0.0, y)
+    chunk = 1 if gusts else n_periods  # the held gust changes every period
+    loop.margins(0.0, y)
     stopped = False
     t0, p0 = 0.0, 0
     while p0 < n_periods and not stopped:
@@ -101,7 +62,7 @@ def run_solve_ivp(sim, controller, n_periods, record_every, options, rtol, atol,
         t1 = p1 * period
         grid = np.arange((p0 // record_every + 1) * record_every, p1 + 1, record_every) * period
         sol = solve_ivp(
-            rhs,
+            loop.rhs,
             (t0, t1),
             y,
             method=ivp_method,
@@ -110,7 +71,7 @@ def run_solve_ivp(sim, controller, n_periods, record_every, options, rtol, atol,
             t_eval=grid if len(grid) else None,
             events=margin_event,
         )
-        counts[Count.RHS_EVALS] += sol.nfev
+        loop.counts[Count.RHS_EVALS] += sol.nfev
         sol_t = np.atleast_1d(np.asarray(sol.t, dtype=float))
         sol_y = np.asarray(sol.y, dtype=float).reshape(n * NX, -1)
         if len(grid):
@@ -122,61 +83,130 @@ def run_solve_ivp(sim, controller, n_periods, record_every, options, rtol, atol,
             stopped = True
             te = float(sol.t_events[0][0])
             y = sol.y_events[0][0].copy()
-            _record_exit(te, y.reshape(n, NX), margins, mp, mq, own, own_envelope, me, ma, counts)
+            loop.record_exit(te, y.reshape(n, NX))
             if rec_t[-1] < te:
                 rec_t.append(te)
                 rec_x.append(y.reshape(n, NX).copy())
             t1 = te
         elif sol.status < 0:
             raise RuntimeError(f"solve_ivp failed at t = {t0}: {sol.message}")
-        if physics.gust_decay >= 0 and not stopped:
-            # the period's noise from the copy's stream, in the compiled loop's order
-            st = sim.batch.state.stream[0]
-            store_state(rng, st)
-            noise = rng.standard_normal((n, 6))
-            st[:] = state_from(rng)
-            gust_update(
-                gust,
-                np.ascontiguousarray(plant[:, P_GUST_SIGMA]),
-                physics.gust_decay,
-                noise,
-                physics.gust_clip,
-            )
+        if gusts and not stopped:
+            _next_gust(sim, rng)
         t0, p0 = t1, p1
     if rec_t[-1] < t0 - 1e-12:
         rec_t.append(t0)
         rec_x.append(y.reshape(n, NX).copy())
-    ts = np.asarray(rec_t)
-    xs = np.stack(rec_x)
-    # unit-norm quaternions for reporting (the integrator itself does not project)
-    xs[..., 3:7] /= np.linalg.norm(xs[..., 3:7], axis=-1, keepdims=True)
-    us = np.empty((len(ts), n, 6))
-    for k, (t, x) in enumerate(zip(ts, xs, strict=True)):
-        team_eval(1, np.ascontiguousarray(x), t, params, mem_b, setup, w, u)
-        saturate(u, physics.u_max)
-        us[k] = u
+    ts, xs, us = loop.samples(rec_t, rec_x)
     sim.x[0] = xs[-1]
-    counts[Count.STEPS] = len(ts) - 1
+    loop.counts[Count.STEPS] = len(ts) - 1
     return ts, xs, us
 
 
-def _record_exit(te, x, margins, mp, mq, own, own_envelope, me, ma, counts) -> None:
-    """Mark the envelope closest to its bound at the event state as left at ``te``."""
-    margins(te, x.ravel())
-    cand = [(mp[k], "p", k) for k in range(len(mp))] + [(mq[k], "q", k) for k in range(len(mq))]
-    if own_envelope:
-        cand += [(own[i, 0], "v", i) for i in range(own.shape[0])]
-    _, level, idx = min(cand, key=lambda c: c[0])
-    if level == "p":
-        me[idx, ME_T_EXIT_P] = min(me[idx, ME_T_EXIT_P], te)
-        me[idx, ME_MIN_MP] = min(me[idx, ME_MIN_MP], 0.0)
-        counts[Count.VIOL_STEPS] += 1
-    elif level == "q":
-        me[idx, ME_T_EXIT_Q] = min(me[idx, ME_T_EXIT_Q], te)
-        me[idx, ME_MIN_MQ] = min(me[idx, ME_MIN_MQ], 0.0)
-        counts[Count.VIOL_STEPS] += 1
-    else:
-        ma[idx, MA_T_EXIT_V] = min(ma[idx, MA_T_EXIT_V], te)
-        ma[idx, MA_MIN_MV] = min(ma[idx, MA_MIN_MV], 0.0)
-        counts[Count.VVIOL_STEPS] += 1
-    counts[Count.EXITED] = 1.0
+class _ReferenceLoop:
+    """Copy 0's continuous closed loop as scipy's callables: ``rhs`` (the controller in
+    every evaluation, holds and saturation counted) and ``margins`` (the event function:
+    the smallest normalized margin, bookkept in the monitor)."""
+
+    def __init__(self, sim, controller, options):
+        scn = sim.scenario
+        n, m = scn.n_agents, scn.n_edges
+        law = sim.law(controller, options)
+        self.n = n
+        self.params, self.mem_b = law.params, law.mem[0]
+        self.own_envelope = law.mem.shape[2] > 0
+        self.setup = sim.setup
+        self.plant, self.gust = sim.plant[0], sim.gust[0]
+        self.counts = sim.counts[0]
+        self.me, self.ma = sim.batch.monitor.edge[0], sim.batch.monitor.agent[0]
+        self.w = new_work(n, m, max(scn.graph.max_degree, 1))
+        self.u = np.zeros((n, 6))
+        self.dx = np.zeros((n, NX))
+        self.mp, self.mq = np.zeros(m), np.zeros(m)
+        self.own = np.zeros((n, 6))
+        # the law's memory at t = 0
+        team_eval(0, sim.x[0], 0.0, self.params, self.mem_b, self.setup, self.w, self.u)
+
+    def control(self, x, t):
+        team_eval(1, x, t, self.params, self.mem_b, self.setup, self.w, self.u)
+        counts, held = self.counts, self.w.held[0]
+        counts[Count.HELD_P] += held[0]
+        counts[Count.HELD_Q] += held[1]
+        counts[Count.HELD_V] += held[2]
+        nsat = saturate(self.u, self.setup.physics.u_max)
+        counts[Count.SAT_COMPONENTS] += nsat
+        counts[Count.SAT_EVALS] += nsat > 0
+        counts[Count.EVALS] += 1
+        return self.u
+
+    def rhs(self, t, y):
+        x = y.reshape(self.n, NX)
+        gravity = self.setup.physics.gravity
+        rhs_at_time(x, self.control(x, t), t, self.plant, self.gust, gravity, self.dx)
+        return self.dx.ravel().copy()
+
+    def margins(self, t, y):
+        x = np.ascontiguousarray(y.reshape(self.n, NX))
+        me, mp, mq = self.me, self.mp, self.mq
+        margins_at(x, t, self.setup, self.w, mp, mq)
+        np.minimum(me[:, ME_MIN_MP], mp, out=me[:, ME_MIN_MP])
+        np.minimum(me[:, ME_MIN_MQ], mq, out=me[:, ME_MIN_MQ])
+        val = min(mp.min(), mq.min())
+        if self.own_envelope:
+            team_eval(2, x, t, self.params, self.mem_b, self.setup, self.w, self.own)
+            np.minimum(self.ma[:, MA_MIN_MV], self.own[:, 0], out=self.ma[:, MA_MIN_MV])
+            val = min(val, self.own[:, 0].min())
+        return val
+
+    def record_exit(self, te, x) -> None:
+        """Mark the envelope closest to its bound at the event state as left at ``te``."""
+        self.margins(te, x.ravel())
+        mp, mq, own, me, ma, counts = self.mp, self.mq, self.own, self.me, self.ma, self.counts
+        cand = [(mp[k], "p", k) for k in range(len(mp))]
+        cand += [(mq[k], "q", k) for k in range(len(mq))]
+        if self.own_envelope:
+            cand += [(own[i, 0], "v", i) for i in range(own.shape[0])]
+        _, level, idx = min(cand, key=lambda c: c[0])
+        if level == "p":
+            me[idx, ME_T_EXIT_P] = min(me[idx, ME_T_EXIT_P], te)
+            me[idx, ME_MIN_MP] = min(me[idx, ME_MIN_MP], 0.0)
+            counts[Count.VIOL_STEPS] += 1
+        elif level == "q":
+            me[idx, ME_T_EXIT_Q] = min(me[idx, ME_T_EXIT_Q], te)
+            me[idx, ME_MIN_MQ] = min(me[idx, ME_MIN_MQ], 0.0)
+            counts[Count.VIOL_STEPS] += 1
+        else:
+            ma[idx, MA_T_EXIT_V] = min(ma[idx, MA_T_EXIT_V], te)
+            ma[idx, MA_MIN_MV] = min(ma[idx, MA_MIN_MV], 0.0)
+            counts[Count.VVIOL_STEPS] += 1
+        counts[Count.EXITED] = 1.0
+
+    def samples(self, rec_t, rec_x):
+        """The recorded ``(t, x, u)``: unit quaternions for reporting (the integrator
+        itself does not project) and the saturated control at each sample."""
+        ts = np.asarray(rec_t)
+        xs = np.stack(rec_x)
+        xs[..., 3:7] /= np.linalg.norm(xs[..., 3:7], axis=-1, keepdims=True)
+        us = np.empty((len(ts), self.n, 6))
+        for k, (t, x) in enumerate(zip(ts, xs, strict=True)):
+            x = np.ascontiguousarray(x)
+            team_eval(1, x, t, self.params, self.mem_b, self.setup, self.w, self.u)
+            saturate(self.u, self.setup.physics.u_max)
+            us[k] = self.u
+        return ts, xs, us
+
+
+def _next_gust(sim, rng) -> None:
+    """The next period's held gust from copy 0's stream, in the compiled loop's order."""
+    physics = sim.setup.physics
+    plant, gust = sim.plant[0], sim.gust[0]
+    st = sim.batch.state.stream[0]
+    store_state(rng, st)
+    noise = rng.standard_normal((plant.shape[0], 6))
+    st[:] = state_from(rng)
+    gust_update(
+        gust,
+        np.ascontiguousarray(plant[:, P_GUST_SIGMA]),
+        physics.gust_decay,
+        noise,
+        physics.gust_clip,
+    )

@@ -266,6 +266,25 @@ def _assemble(sim: TeamSimulator, ts, xs, us, controller, method, seed) -> Rollo
     return roll
 
 
+def _periods(scn: Scenario, duration, record_every) -> int:
+    """Control periods of a run of ``duration`` seconds (the scenario's when None)."""
+    if (
+        isinstance(record_every, bool)
+        or not isinstance(record_every, (int, np.integer))
+        or record_every < 1
+    ):
+        raise ValueError(f"record_every must be an integer >= 1, got {record_every!r}")
+    duration = scn.duration if duration is None else float(duration)
+    if not duration > 0 or not np.isfinite(duration):
+        raise ValueError(f"duration must be a finite number > 0 [s], got {duration}")
+    if duration < 0.5 * scn.control_period:
+        raise ValueError(
+            f"duration = {duration} s is shorter than half a control period "
+            f"({scn.control_period} s): nothing would be simulated"
+        )
+    return max(1, int(round(duration / scn.control_period)))
+
+
 def simulate(
     scenario: Scenario | str = "default",
     controller: str = "ppc",
@@ -317,21 +336,7 @@ def simulate(
     ctrl = get_controller(controller)
     if method not in SIMULATE_METHODS:
         raise ValueError(f"method must be one of {SIMULATE_METHODS}, got {method!r}")
-    if (
-        isinstance(record_every, bool)
-        or not isinstance(record_every, (int, np.integer))
-        or record_every < 1
-    ):
-        raise ValueError(f"record_every must be an integer >= 1, got {record_every!r}")
-    duration = scn.duration if duration is None else float(duration)
-    if not duration > 0 or not np.isfinite(duration):
-        raise ValueError(f"duration must be a finite number > 0 [s], got {duration}")
-    if duration < 0.5 * scn.control_period:
-        raise ValueError(
-            f"duration = {duration} s is shorter than half a control period "
-            f"({scn.control_period} s): nothing would be simulated"
-        )
-    n_periods = max(1, int(round(duration / scn.control_period)))
+    n_periods = _periods(scn, duration, record_every)
     if seed is None:
         seed = int(np.random.SeedSequence().generate_state(1)[0])
     sim = TeamSimulator(scn, 1)

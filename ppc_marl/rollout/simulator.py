@@ -39,8 +39,8 @@ PARALLEL_MIN_COPIES = 16
 #: Chunks of copies the multi-core kernel hands out.
 CHUNKS = 64
 #: Default tolerances of ``method="continuous"`` (see the README's reproduction table).
-DEFAULT_RTOL = 1e-9
-DEFAULT_ATOL = 1e-10
+DEFAULT_RTOL = 1e-10
+DEFAULT_ATOL = 1e-11
 #: Smallest adaptive step [s]; a step that would need to be smaller is an envelope exit.
 DEFAULT_H_MIN = 1e-12
 

@@ -271,9 +271,21 @@ class Scenario:
     source: str = field(default="", compare=False)
 
     # ------------------------------------------------------------------ validation
-    def __post_init__(self) -> None:  # noqa: C901 - one place that checks everything
+    def __post_init__(self) -> None:
+        # every field checked, in dependency order (each step may use the ones before)
         s = object.__setattr__
         s(self, "_spec", {f.name: getattr(self, f.name) for f in dataclasses.fields(self)})
+        self._validate_agents()
+        self._validate_time()
+        self._validate_dynamics()
+        self._validate_graph(self.n_agents)
+        self._validate_edges()
+        self._validate_velocity_level()
+        self._validate_initial(self.n_agents, len(self.edges))
+
+    def _validate_agents(self) -> None:
+        """n_agents, radii, sensing ranges."""
+        s = object.__setattr__
         n = self.n_agents
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)):
             raise ValueError(f"n_agents must be an integer >= 2, got {n!r}")
@@ -289,7 +301,9 @@ class Scenario:
         s(self, "radius", radius)
         s(self, "sensing_range", sensing)
 
-        # --- time steps
+    def _validate_time(self) -> None:
+        """Physics step, control period, duration, singularity margin."""
+        s = object.__setattr__
         dt = _as_float("dt", self.dt, positive=True)
         cp = _as_float("control_period", self.control_period, positive=True)
         k = cp / dt
@@ -312,7 +326,9 @@ class Scenario:
             raise ValueError(f"singularity_margin must be in (0, pi/2), got {sm}")
         s(self, "singularity_margin", sm)
 
-        # --- dynamics and disturbances
+    def _validate_dynamics(self) -> None:
+        """Mass and inertia ranges, gravity, disturbances, actuator limits."""
+        s = object.__setattr__
         for name in ("mass", "inertia"):
             lo, hi = _range(name, getattr(self, name), nonneg=False)
             if not lo > 0:
@@ -335,11 +351,11 @@ class Scenario:
         for name in ("force_max", "torque_max"):
             s(self, name, _as_float(name, getattr(self, name), positive=True, finite=False))
 
-        # --- graph
-        self._validate_graph(n)
+    def _validate_edges(self) -> None:
+        """Per-edge formation, envelopes and the collision / connectivity constants."""
+        s = object.__setattr__
         m = len(self.edges)
-
-        # --- per-edge formation and envelope parameters
+        radius, sensing = self.radius, self.sensing_range
         d_des = _per("d_des", self.d_des, m, "edge")
         _check_positive("d_des", d_des, "edge")
         s(self, "d_des", d_des)
@@ -389,7 +405,10 @@ class Scenario:
                     )
             s(self, name, arr)
 
-        # --- velocity level (per agent)
+    def _validate_velocity_level(self) -> None:
+        """PPC's velocity level, per agent."""
+        s = object.__setattr__
+        n = self.n_agents
         if self.rho_omega_inf is None:
             s(self, "rho_omega_inf", self.rho_v_inf)
         for name in ("gamma", "rho_v_inf", "rho_omega_inf", "l_v"):
@@ -402,9 +421,6 @@ class Scenario:
         off = _as_float("rho_v0_offset", self.rho_v0_offset, positive=True)
         s(self, "rho_v0_gain", g)
         s(self, "rho_v0_offset", off)
-
-        # --- initial state
-        self._validate_initial(n, m)
 
     def _validate_graph(self, n: int) -> None:
         s = object.__setattr__

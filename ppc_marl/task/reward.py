@@ -20,8 +20,9 @@ term             default  value
 ===============  =======  ==========================================================
 
 ``reward = sum of the terms`` (exactly; tested). With ``team_reward`` every agent gets
-the team mean of each term. The Safety-Gymnasium style ``cost`` of agent ``i`` counts
-its edges whose envelope was left, that collided, and that lost their link.
+the team mean of each term. The Safety-Gymnasium style ``cost`` of agent ``i`` sums three
+flags over its edges: the envelope was left during the step, the edge collided, it lost
+its link (so one edge costs 0 to 3).
 
 A **diverged** copy (non-finite or degenerate state) fails everything: every edge counts
 as left, collided and disconnected, and its errors as the worst a collision can have
