@@ -188,28 +188,40 @@ def _pettingzoo_tests(base, short: int, render: bool) -> str:
     from .viz.render import has_display
 
     fresh = base.fresh_copy
+    module = types.SimpleNamespace(
+        parallel_env=lambda **kw: fresh(render_mode=None, **kw),
+        env=lambda **kw: parallel_to_aec(fresh(render_mode=None, **kw)),
+    )
+    headless = not has_display()
+
+    def make(render_mode=None):
+        e = fresh(render_mode="rgb_array" if headless else render_mode)
+        if headless:
+            e.metadata = {**e.metadata, "render_modes": ["rgb_array"]}
+        return parallel_to_aec(e)
+
+    tests = [
+        ("parallel_api_test", lambda: parallel_api_test(fresh(render_mode=None), num_cycles=short)),
+        ("api_test", lambda: api_test(parallel_to_aec(fresh(render_mode=None)), num_cycles=short)),
+        (
+            "state_test",
+            lambda: state_test(parallel_to_aec(fresh(render_mode=None)), fresh(render_mode=None)),
+        ),
+        ("max_cycles_test", lambda: max_cycles_test(module)),
+    ]
+    if render:
+        tests.append(("render_test", lambda: render_test(make)))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # PettingZoo warns about unbounded Boxes
-        parallel_api_test(fresh(render_mode=None), num_cycles=short)
-        api_test(parallel_to_aec(fresh(render_mode=None)), num_cycles=short)
-        state_test(parallel_to_aec(fresh(render_mode=None)), fresh(render_mode=None))
-        module = types.SimpleNamespace(
-            parallel_env=lambda **kw: fresh(render_mode=None, **kw),
-            env=lambda **kw: parallel_to_aec(fresh(render_mode=None, **kw)),
-        )
-        max_cycles_test(module)
-        if not render:
-            return "parallel_api, api, state, max_cycles passed"
-        headless = not has_display()
-
-        def make(render_mode=None):
-            e = fresh(render_mode="rgb_array" if headless else render_mode)
-            if headless:
-                e.metadata = {**e.metadata, "render_modes": ["rgb_array"]}
-            return parallel_to_aec(e)
-
-        render_test(make)
-    return "parallel_api, api, state, max_cycles, render passed"
+        for name, run in tests:
+            try:
+                run()
+            except EnvCheckError:
+                raise
+            except AssertionError as exc:  # PettingZoo's bare asserts: say which test
+                detail = str(exc) or "an assertion failed (an episode may have ended early)"
+                _fail("pettingzoo", f"PettingZoo's {name}: {detail}")
+    return ", ".join(n.removesuffix("_test") for n, _ in tests) + " passed"
 
 
 def _determinism(base, a: list, seed: int) -> str:

@@ -322,3 +322,217 @@ def test_cli_evaluate_finds_the_shipped_models_elsewhere(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     models, where = find_models("baselines/models")
     assert where is not None and models, "the source tree's shipped models were not found"
+
+
+# ---------------------------------------------------------------------- issue 9: more items
+def test_batched_degenerate_bodies_end_each_copy_cleanly():
+    # near-zero inertia: zero torque still lets the attitude blow up within a few steps;
+    # seeds 2, 3, 4: copy 2 (seed 4) ends a step before the others
+    venv = ppc_marl.FormationBatchEnv(
+        "default", n_copies=3, seed=2, inertia=[1e-4, 1e-4], autoreset=False
+    )
+    obs = venv.reset()
+    assert np.all(np.isfinite(obs))
+    n = venv.n_agents
+    ended: dict[int, str] = {}
+    at: dict[int, int] = {}
+    for t in range(60):
+        obs, rew, dones, infos = venv.step(np.zeros((venv.num_envs, 6)))
+        assert np.all(np.isfinite(obs)) and np.all(np.isfinite(rew))
+        assert np.all(np.isfinite(venv.last_costs))
+        for b in ended:  # a copy finished earlier stays finished (frozen), on its own
+            assert dones[b * n : (b + 1) * n].all()
+            assert not rew[b * n : (b + 1) * n].any()
+        for b in np.flatnonzero(venv.last_done).tolist():
+            assert b not in ended, f"copy {b} finished twice"
+            why = venv.last_reasons[b]
+            ended[b], at[b] = why, t
+            assert why in ("diverged", "singularity"), (b, why)
+            for i in range(n):
+                info = infos[b * n + i]
+                assert info["termination_reason"] == why
+                assert info["TimeLimit.truncated"] is False
+                assert np.all(np.isfinite(info["terminal_observation"]))
+                assert venv.last_costs[b, i] >= 1.0, "ending by blowing up must cost"
+            assert dones[b * n : (b + 1) * n].all()
+        if len(ended) == venv.n_copies:
+            break
+    assert sorted(ended) == [0, 1, 2], f"not every copy ended: {ended}"
+    assert len(set(at.values())) > 1, f"the copies should end at different steps: {at}"
+    obs, rew, dones, _ = venv.step(np.zeros((venv.num_envs, 6)))  # all frozen now
+    assert dones.all() and not rew.any() and np.all(np.isfinite(obs))
+
+
+def test_batched_divergence_leaves_the_other_copies_alone():
+    # with inertia 1e-3 and zero actions, seed 4's team diverges several steps before
+    # seed 3's; copy 1 (seed 3) must follow a lone copy seeded 3 bit for bit throughout
+    kw = dict(inertia=[1e-3, 1e-3], max_cycles=100)
+    venv = ppc_marl.FormationBatchEnv("default", n_copies=2, **kw)
+    venv.seed_copies([4, 3])
+    lone = ppc_marl.FormationBatchEnv("default", n_copies=1, **kw)
+    lone.seed_copies([3])
+    n = venv.n_agents
+    obs, ref = venv.reset(), lone.reset()
+    np.testing.assert_array_equal(obs[n:], ref)
+    zeros2, zeros1 = np.zeros((2 * n, 6)), np.zeros((n, 6))
+    first_end = None
+    for t in range(100):
+        obs, rew, dones, infos = venv.step(zeros2)
+        ref, ref_rew, ref_dones, ref_infos = lone.step(zeros1)
+        assert np.all(np.isfinite(obs)) and np.all(np.isfinite(rew))
+        if venv.last_done[0] and first_end is None:
+            first_end = t
+            assert venv.last_reasons[0] in ("diverged", "singularity")
+        np.testing.assert_array_equal(obs[n:], ref, err_msg=f"step {t}")
+        np.testing.assert_array_equal(rew[n:], ref_rew, err_msg=f"step {t}")
+        np.testing.assert_array_equal(venv.last_costs[1], lone.last_costs[0])
+        assert venv.last_reasons[1] == lone.last_reasons[0]
+        np.testing.assert_array_equal(dones[n:], ref_dones)
+        if lone.last_done[0]:
+            for i in range(n):
+                np.testing.assert_array_equal(
+                    infos[n + i]["terminal_observation"], ref_infos[i]["terminal_observation"]
+                )
+            break
+    else:
+        pytest.fail("copy 1 never ended")
+    assert first_end is not None and first_end < t, (
+        f"copy 0 must end (at {first_end}) before copy 1 (at {t}) for this to check anything"
+    )
+    assert lone.last_reasons[0] in ("diverged", "singularity")
+
+
+def test_cli_check_reports_a_diverging_scenario_as_a_fail_line(tmp_path, capsys):
+    path = tmp_path / "tiny_inertia.toml"
+    path.write_text('extends = "default"\n[dynamics]\ninertia = [1e-4, 1e-4]\n')
+    rc, out, err = _cli(["check", str(path), "--episodes", "1", "--skip-env"], capsys)
+    assert rc == 1
+    fails = [line for line in out.splitlines() if line.startswith("FAIL")]
+    assert len(fails) == 1, out
+    assert str(path) in fails[0] and "diverged" in fails[0], fails[0]
+    assert "Traceback" not in out + err
+
+
+def test_extends_cycle_without_toml_suffix_is_a_value_error(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.write_text('extends = "./b"\nn_agents = 4\n')  # relative to a's folder
+    b.write_text(f'extends = "{a}"\n')  # absolute
+    for start in (a, str(a), b):
+        with pytest.raises(ValueError, match="cycle") as info:
+            ppc_marl.load_scenario(start)
+        msg = str(info.value)
+        assert str(a.resolve()) in msg and str(b.resolve()) in msg, msg
+
+
+def test_a_name_never_reads_outside_envs(monkeypatch):
+    import pathlib
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    assert (root / "pyproject.toml").is_file() and (_envs_dir() / "../pyproject.toml").is_file()
+    monkeypatch.chdir(root)
+    read: list[str] = []
+    real = pathlib.Path.read_bytes
+
+    def spy(self):
+        read.append(str(self))
+        return real(self)
+
+    monkeypatch.setattr(pathlib.Path, "read_bytes", spy)
+    for ref in ("../pyproject", "envs/../pyproject"):
+        with pytest.raises((FileNotFoundError, ValueError)) as info:
+            ppc_marl.load_scenario(ref)
+        msg = str(info.value)
+        assert "pyproject" in msg, msg
+        for parsed in ("build-system", "unknown section", "unknown top-level", "n_agents"):
+            assert parsed not in msg, msg
+    assert not [p for p in read if "pyproject" in p], read
+    ppc_marl.load_scenario("default")  # the spy sees the loader's reads
+    assert any(p.endswith("default.toml") for p in read), read
+
+
+@pytest.mark.parametrize("wrap", [int, np.uint64])
+def test_batched_uint64_seed_does_not_wrap(wrap):
+    top = 2**64 - 1
+    venv = ppc_marl.FormationBatchEnv("default", n_copies=2)
+    n = venv.n_agents
+    assert venv.seed(wrap(top)) == [top] * n + [2**64] * n
+    obs = venv.reset()
+    lone = ppc_marl.FormationBatchEnv("default", n_copies=1)
+    lone.seed_copies([2**64])
+    np.testing.assert_array_equal(obs[n:], lone.reset())
+    par = ppc_marl.parallel_env("default")
+    first, _ = par.reset(seed=2**64)
+    np.testing.assert_array_equal(obs[n:], np.stack([first[a] for a in par.possible_agents]))
+    lone.seed_copies([top])
+    np.testing.assert_array_equal(obs[:n], lone.reset())
+    lone.seed_copies([0])  # a wrapped seed would be 0
+    assert not np.array_equal(obs[n:], lone.reset())
+
+
+def test_numpy_integer_seeds_equal_int_seeds():
+    a = ppc_marl.FormationBatchEnv("default", n_copies=3)
+    b = ppc_marl.FormationBatchEnv("default", n_copies=3)
+    a.seed_copies([np.int64(5), np.uint32(6), np.int8(7)])
+    b.seed_copies([5, 6, 7])
+    np.testing.assert_array_equal(a.reset(), b.reset())
+    acts = np.full((a.num_envs, 6), 0.1)
+    np.testing.assert_array_equal(a.step(acts)[0], b.step(acts)[0])
+    p, q = ppc_marl.parallel_env("default"), ppc_marl.parallel_env("default")
+    op, _ = p.reset(seed=np.int64(5))
+    oq, _ = q.reset(seed=5)
+    for agent in p.possible_agents:
+        np.testing.assert_array_equal(op[agent], oq[agent])
+
+
+@pytest.mark.parametrize("field", ["v", "omega"])
+@pytest.mark.parametrize("big", [1e300, 1e160])
+def test_huge_finite_initial_velocity_is_refused(field, big):
+    e = ppc_marl.parallel_env("default")
+    e.reset(seed=0)
+    snap = _snapshot(e)
+    value = np.zeros((4, 3))
+    value[2, 1] = big
+    with pytest.raises(ValueError) as info:
+        e.reset(seed=1, options={"initial_state": {field: value}})
+    msg = str(info.value)
+    assert "agent_2" in msg and f"initial {field}" in msg, msg
+    assert _unchanged(e, snap), "a refused reset changed the env"
+    obs, _ = e.reset(seed=3)
+    fresh, _ = ppc_marl.parallel_env("default").reset(seed=3)
+    for agent in e.possible_agents:
+        np.testing.assert_array_equal(obs[agent], fresh[agent])
+        assert np.all(np.isfinite(obs[agent]))
+
+
+@pytest.mark.parametrize("size", [(math.nan, 240), (240, math.nan), (math.inf, 240)])
+def test_render_size_nan_is_refused(size):
+    with pytest.raises(ValueError, match="render_size"):
+        ppc_marl.parallel_env("default", render_mode="rgb_array", render_size=size)
+    with pytest.raises(ValueError, match="render_size"):
+        ppc_marl.FormationBatchEnv("default", render_mode="rgb_array", render_size=size)
+
+
+def test_guarantee_map_counts_a_diverged_cell_as_violated():
+    from ppc_marl.evaluation.judge import _scaled_disturbance, guarantee_map
+
+    # the cell's scenario, built independently: every episode of it diverges
+    base = ppc_marl.load_scenario("default")
+    scn = base.replace(control_period=0.02, **_scaled_disturbance(base, 1e300))
+    report = ppc_marl.evaluate("ppc", scn, episodes=2, seed=0)
+    assert all(r["diverged"] for r in report.episodes)
+    rows = guarantee_map(
+        ["ppc"], "default", periods=[0.02], scales=[1e300, 1.0], seeds=range(2), workers=1
+    )
+    by_scale = {r["disturbance_scale"]: r["violation_rate"] for r in rows}
+    assert by_scale[1e300] == 1.0
+    assert by_scale[1.0] == 0.0  # the default scenario's own disturbance is held
+
+
+def test_check_env_names_pettingzoos_bare_assertion(tmp_path):
+    """PettingZoo's max_cycles_test asserts without a message when an episode ends before
+    max_cycles (here: the bodies diverge); check_env names the group and the test."""
+    from ppc_marl.checker import EnvCheckError
+
+    env = ppc_marl.parallel_env("default", inertia=[1e-4, 1e-4], max_cycles=20)
+    with pytest.raises(EnvCheckError, match=r"check_env \[pettingzoo\]: PettingZoo's \w+_test: .+"):
+        ppc_marl.check_env(env, groups=["pettingzoo"], render=False)
