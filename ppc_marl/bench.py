@@ -45,26 +45,24 @@ def _machine() -> dict:
 
 # ---------------------------------------------------------------------- measurements
 # (each runs in its own fresh process, see _child)
-def parallel_env_rate(seconds: float) -> float:
-    """ParallelEnv ``default``, PPC acting from observations: env-steps/s."""
+def _parallel_env_stepper():
+    """ParallelEnv ``default``, PPC acting from observations: one env-step per call."""
     import ppc_marl
 
     env = ppc_marl.parallel_env("default")
     pol = ppc_marl.PPCPolicy(env)
-    obs, _ = env.reset(seed=0)
-    for _ in range(50):
-        obs, *_ = env.step(pol.act(obs))
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        obs, *_ = env.step(pol.act(obs))
-        n += 1
+    obs = [env.reset(seed=0)[0]]
+
+    def step():
+        obs[0] = env.step(pol.act(obs[0]))[0]
         if not env.agents:
-            obs, _ = env.reset()
-    return n / (time.perf_counter() - t0)
+            obs[0] = env.reset()[0]
+
+    return step, 1
 
 
-def mpe2_rate(seconds: float) -> float | None:
-    """PettingZoo MPE2 ``simple_spread`` N=3, random actions: env-steps/s."""
+def _mpe2_stepper():
+    """PettingZoo MPE2 ``simple_spread`` N=3, random actions: one env-step per call."""
     try:  # MPE2 ships simple_spread_v3 or (newer) simple_spread_v4
         from mpe2 import simple_spread_v4 as simple_spread
     except ImportError:
@@ -75,36 +73,35 @@ def mpe2_rate(seconds: float) -> float | None:
     env = simple_spread.parallel_env(N=3)
     env.reset(seed=0)
     spaces = {a: env.action_space(a) for a in env.possible_agents}
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
+
+    def step():
         env.step({a: spaces[a].sample() for a in env.agents})
-        n += 1
         if not env.agents:
             env.reset()
-    return n / (time.perf_counter() - t0)
+
+    return step, 1
 
 
-def batch_rate(copies: int, seconds: float, policy: str = "random", terminate: bool = True):
-    """FormationBatchEnv ``default``: agent-steps/s with fixed uniform random actions (or
-    PPC acting from the observations)."""
+def _batch_stepper(copies: int, policy: str = "random", terminate: bool = True):
+    """FormationBatchEnv ``default``, fixed uniform random actions (or PPC acting from the
+    observations): ``copies * 4`` agent-steps per call."""
     import ppc_marl
 
     kw = {} if terminate else {"terminate_on": ()}
     venv = ppc_marl.FormationBatchEnv("default", n_copies=copies, seed=0, **kw)
-    obs = venv.reset()
+    obs = [venv.reset()]
     actions = np.random.default_rng(0).uniform(-1, 1, (venv.num_envs, 6)).astype(np.float32)
     ppc = ppc_marl.PPCPolicy(venv) if policy == "ppc" else None
-    for _ in range(5):
-        obs, *_ = venv.step(actions if ppc is None else ppc.predict(obs)[0])
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        obs, *_ = venv.step(actions if ppc is None else ppc.predict(obs)[0])
-        n += 1
-    return n * venv.num_envs / (time.perf_counter() - t0)
+
+    def step():
+        obs[0] = venv.step(actions if ppc is None else ppc.predict(obs[0])[0])[0]
+
+    return step, venv.num_envs
 
 
-def vmas_rate(copies: int, seconds: float) -> float | None:
-    """VMAS ``navigation``, 4 agents, CPU: agent-steps/s with fixed uniform random actions."""
+def _vmas_stepper(copies: int):
+    """VMAS ``navigation``, 4 agents, CPU, fixed uniform random actions: ``copies * 4``
+    agent-steps per call."""
     try:
         import torch
         import vmas
@@ -117,13 +114,90 @@ def vmas_rate(copies: int, seconds: float) -> float | None:
     env.reset()
     gen = torch.Generator().manual_seed(0)
     actions = [torch.rand(copies, 2, generator=gen) * 2 - 1 for _ in env.agents]
+    return (lambda: env.step(actions)), copies * 4
+
+
+STEPPERS = {
+    "parallel_env": _parallel_env_stepper,
+    "mpe2": _mpe2_stepper,
+    "batch": _batch_stepper,
+    "vmas": _vmas_stepper,
+}
+
+
+def serve(name: str, *args) -> None:
+    """A benchmark child: build ``STEPPERS[name](*args)``, warm it, print ``ready`` (or
+    ``missing``), then for every ``go SECONDS`` line on stdin step for that long and print
+    the rate (units per second)."""
+    made = STEPPERS[name](*args)
+    if made is None:
+        print("missing", flush=True)
+        return
+    step, units = made
     for _ in range(5):
-        env.step(actions)
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        env.step(actions)
-        n += 1
-    return n * copies * 4 / (time.perf_counter() - t0)
+        step()
+    print("ready", flush=True)
+    for line in sys.stdin:
+        seconds = float(line.split()[1])
+        n, t0 = 0, time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            step()
+            n += 1
+        print(n * units / (time.perf_counter() - t0), flush=True)
+
+
+def _spawn(name: str, args: tuple):
+    code = f"from ppc_marl.bench import serve; serve({name!r}, *{args!r})"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PPC_MARL_QUIET": "1"},
+    )
+    status = proc.stdout.readline().strip()
+    if status != "ready":
+        proc.stdin.close()
+        proc.wait()
+        if status == "missing":
+            return None
+        raise RuntimeError(f"bench child {name}{args} failed to start")
+    return proc
+
+
+def _burst(proc, seconds: float) -> float:
+    proc.stdin.write(f"go {seconds}\n")
+    proc.stdin.flush()
+    return float(proc.stdout.readline())
+
+
+def _side_by_side(ours: tuple, theirs: tuple | None, pairs: int, burst: float) -> dict:
+    """Both sides in fresh processes, alive together and taking turns (ABBA order) in
+    ``pairs`` bursts of ``burst`` seconds each, so that both see the same phases of a
+    shared host. Medians of each side's rates and of the per-pair ratios."""
+    procs = [_spawn(*ours), _spawn(*theirs) if theirs else None]
+    rates: list[list[float]] = [[], []]
+    try:
+        for k in range(pairs):
+            order = (0, 1) if k % 2 == 0 else (1, 0)
+            for side in order:
+                if procs[side] is not None:
+                    rates[side].append(_burst(procs[side], burst))
+    finally:
+        for proc in procs:
+            if proc is not None:
+                proc.stdin.close()
+                proc.wait()
+    a = np.array(rates[0])
+    out = {"ours": float(np.median(a)), "ours_best": float(a.max()), "bursts": pairs}
+    if rates[1]:
+        b = np.array(rates[1])
+        out |= {
+            "theirs": float(np.median(b)),
+            "theirs_best": float(b.max()),
+            "ratio": float(np.median(a / b)),
+        }
+    return out
 
 
 def judge_overhead(copies: int, cycles: int) -> dict:
@@ -238,28 +312,16 @@ def _child(fn: str, *args, env: dict | None = None):
     return json.loads(lines[-1])
 
 
-def _alternate(ours, theirs, rounds: int):
-    """Best of ``rounds`` alternating windows of each side: ``(ours, theirs)``."""
-    a = b = None
-    for _ in range(rounds):
-        x = _child(*ours)
-        a = x if a is None else max(a, x)
-        y = _child(*theirs)
-        if y is not None:
-            b = y if b is None else max(b, y)
-    return a, b
-
-
 def run_bench(out: str | Path | None = "results/bench.json", quick: bool = False) -> dict:
     """Run the benchmarks, print a table and write JSON to ``out`` (None: don't write)."""
-    rounds = 1 if quick else 3
-    secs = 1.0 if quick else 2.0
+    pairs = 6 if quick else 20  # bursts per side, taking turns
+    burst = 0.5
     copies = 256 if quick else 1024
     rows: list[tuple[str, float | None, str]] = []
     res: dict = {"command": "ppc-marl bench" + (" --quick" if quick else ""), "machine": _machine()}
     _first_use_rows(res, rows)
     _continuous_rows(res, rows)
-    _env_rows(res, rows, rounds, secs, copies, quick)
+    _env_rows(res, rows, pairs, burst, copies, quick)
     _scaling_and_memory_rows(res, rows)
     _print_table(res, rows)
     if out is not None:
@@ -317,36 +379,41 @@ def _continuous_rows(res: dict, rows: list) -> None:
         )
 
 
-def _env_rows(res: dict, rows: list, rounds: int, secs: float, copies: int, quick: bool) -> None:
-    """The envs against their peers (fresh processes, alternating windows), the judge."""
-    env_sps, mpe = _alternate(("parallel_env_rate", secs), ("mpe2_rate", secs), rounds)
-    res["env_steps_per_s"] = {"ppc_marl_default_ppc": env_sps, "mpe2_simple_spread_n3": mpe}
-    rows.append(("ParallelEnv default, PPC acting: env-steps/s", env_sps, "1/s"))
-    if mpe:
-        rows.append(("PettingZoo MPE2 simple_spread N=3, random actions: env-steps/s", mpe, "1/s"))
-        rows.append(("ratio ParallelEnv / MPE2 (target >= 3)", env_sps / mpe, "x"))
-    rand, vmas = _alternate(("batch_rate", copies, secs), ("vmas_rate", copies, secs), rounds)
-    noterm = max(_child("batch_rate", copies, secs, "random", False) for _ in range(rounds))
-    ppc = max(_child("batch_rate", copies, secs, "ppc") for _ in range(rounds))
+def _env_rows(res: dict, rows: list, pairs: int, burst: float, copies: int, quick: bool) -> None:
+    """The envs against their peers (fresh processes taking turns), the judge."""
+    par = _side_by_side(("parallel_env", ()), ("mpe2", ()), pairs, burst)
+    res["env_steps_per_s"] = par
+    rows.append(("ParallelEnv default, PPC acting: env-steps/s (median)", par["ours"], "1/s"))
+    if "theirs" in par:
+        rows.append(("PettingZoo MPE2 simple_spread N=3, random actions", par["theirs"], "1/s"))
+        rows.append(
+            ("  ratio ParallelEnv / MPE2, median of pairs (target >= 3)", par["ratio"], "x")
+        )
+    vs = _side_by_side(("batch", (copies,)), ("vmas", (copies,)), pairs, burst)
+    noterm = _side_by_side(("batch", (copies, "random", False)), ("vmas", (copies,)), pairs, burst)
+    ppc = _side_by_side(("batch", (copies, "ppc")), None, max(3, pairs // 3), burst)
     res["batch_agent_steps_per_s"] = {
         "copies": copies,
-        "random": rand,
+        "random": vs,
         "random_no_termination": noterm,
         "ppc": ppc,
-        "vmas_navigation_4_agents": vmas,
     }
-    rows.append(
-        (f"FormationBatchEnv {copies} x 4, fixed random actions: agent-steps/s", rand, "1/s")
-    )
-    rows.append(
-        ("  same, terminate_on=() (no resets, as VMAS's loop): agent-steps/s", noterm, "1/s")
-    )
-    rows.append(("  same, PPC acting from observations: agent-steps/s", ppc, "1/s"))
-    if vmas:
+    label = f"FormationBatchEnv {copies} x 4"
+    rows.append((f"{label}, fixed random actions: agent-steps/s (median)", vs["ours"], "1/s"))
+    rows.append(("  same, PPC acting from observations", ppc["ours"], "1/s"))
+    rows.append(("  same, terminate_on=() (no resets, as VMAS's loop)", noterm["ours"], "1/s"))
+    if "theirs" in vs:
         rows.append(
-            (f"VMAS navigation 4 agents, {copies} envs, CPU, fixed random actions", vmas, "1/s")
+            (
+                f"VMAS navigation 4 agents, {copies} envs, CPU, fixed random actions",
+                vs["theirs"],
+                "1/s",
+            )
         )
-        rows.append(("ratio FormationBatchEnv (random) / VMAS (target >= 2)", rand / vmas, "x"))
+        rows.append(
+            ("  ratio FormationBatchEnv / VMAS, median of pairs (target >= 2)", vs["ratio"], "x")
+        )
+        rows.append(("  same ratio, terminate_on=()", noterm["ratio"], "x"))
 
     judge = _child("judge_overhead", 256 if quick else 1024, 100 if quick else 200)
     res["judge_overhead"] = judge

@@ -12,6 +12,7 @@ nothing is compared with numbers the package produced earlier.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -331,3 +332,51 @@ def test_wrap_angles_is_wrap_angle_elementwise():
     np.testing.assert_allclose(w[far], ref[far], atol=1e-12)
     np.testing.assert_allclose(w[far], np.vectorize(wrap_angle)(a)[far], rtol=0, atol=1e-13)
     assert float(wrap_angles(-PI)) == PI
+
+
+# ------------------------------------------------------------------ euler_near (RK4 stages)
+@functools.cache
+def _both_kernel():
+    from numba import njit
+
+    from ppc_marl.core.kinematics import euler_near
+
+    @njit
+    def both(q, q0):
+        a = euler_from_quat(q0[0], q0[1], q0[2], q0[3])
+        e = euler_from_quat(q[0], q[1], q[2], q[3])
+        n = euler_near(q[0], q[1], q[2], q[3], q0[0], q0[1], q0[2], q0[3], a[0], a[1], a[2])
+        return np.array(e), np.array(n)
+
+    return both
+
+
+def _near_and_direct(q, q0):
+    return _both_kernel()(q, q0)
+
+
+@pytest.mark.parametrize("scale", [1e-7, 1e-4, 1e-3, 1e-2, 5e-2, 0.2, 1.0])
+def test_euler_near_equals_the_direct_formulas_to_rounding(scale):
+    """An RK4 stage's angles from its base state's: the direct ZYX formulas of the
+    (unnormalized) stage quaternion, to rounding, for small and large steps (the series
+    and its fallback), across the +-pi wrap and near gimbal lock."""
+    rng = np.random.default_rng(int(scale * 1e7) + 11)
+    for _ in range(2000):
+        q0 = rng.normal(size=4)
+        q0 /= np.linalg.norm(q0)
+        q = q0 + scale * rng.normal(size=4)
+        direct, near = _near_and_direct(q, q0)
+        np.testing.assert_allclose(near, direct, rtol=0, atol=1e-14)
+
+
+def test_euler_near_at_the_wrap_and_at_gimbal_lock():
+    cases = [
+        ((np.pi - 1e-9, 0.3, -np.pi + 1e-9), (2e-8, 1e-3, -2e-8)),  # phi and psi cross +-pi
+        ((0.2, np.pi / 2 - 1e-7, 0.1), (1e-3, 2e-7, 1e-3)),  # pitch through gimbal lock
+        ((-0.5, -0.4, 2.0), (0.0, 0.0, 0.0)),  # no change at all
+    ]
+    for base, step in cases:
+        q0 = np.array(quat_from_euler(*base))
+        q = np.array(quat_from_euler(*(np.add(base, step))))
+        direct, near = _near_and_direct(q, q0)
+        np.testing.assert_allclose(near, direct, rtol=0, atol=1e-14)

@@ -30,7 +30,7 @@ import math
 import numpy as np
 
 from .jit import kernel
-from .kinematics import euler_from_quat, quat_derivative, quat_from_euler
+from .kinematics import euler_from_quat, euler_near, quat_derivative, quat_from_euler
 from .records import (
     NX,
     P_A1,
@@ -53,6 +53,8 @@ __all__ = [
     "sinusoid_factors",
     "rhs",
     "rhs_with_euler",
+    "rhs_near",
+    "euler_rows",
     "rhs_at_time",
     "finish_step",
     "gust_update",
@@ -97,6 +99,13 @@ def _quats_from_euler(q, x) -> None:
             x[bi, i, X_QUAT + 2], x[bi, i, X_QUAT + 3] = qy, qz
 
 
+@kernel(inline=True)
+def euler_rows(x, out) -> None:
+    """ZYX Euler angles of one team's agents into ``out`` (N, 3), from ``x`` (N, NX)."""
+    for i in range(x.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = euler_from_quat(x[i, 3], x[i, 4], x[i, 5], x[i, 6])
+
+
 @kernel
 def euler_batch(x):
     """ZYX Euler angles of every agent, ``(B, N, 3)`` from ``(B, N, NX)``."""
@@ -131,14 +140,16 @@ def sinusoid_factors(plant, t, amp) -> None:
 
 
 @kernel(inline=True)
-def _rhs_body(x, u, amp, euler, have_euler, plant, gust, gravity, out) -> None:
+def _rhs_body(x, u, amp, euler, mode, base, plant, gust, gravity, out) -> None:
     """Right-hand side of ``eq:system`` for one team: ``out = dx/dt`` (N, NX).
 
     Parameters
     ----------
     x : (N, NX) state; u : (N, 6) generalized force ``(f [N], tau [N m])``;
     amp : (N,) sinusoid factors at this time (:func:`sinusoid_factors`);
-    euler : (N, 3) the ZYX angles of ``x`` when ``have_euler`` (else computed);
+    euler, mode, base : how the ZYX angles of ``x`` are had: ``mode`` 0 computed,
+    1 given in ``euler`` (N, 3), 2 from ``euler``, the angles of the nearby state
+    ``base`` (N, NX) (an RK4 stage's base, :func:`~ppc_marl.core.kinematics.euler_near`);
     plant : (N, PLANT.width) team parameters; gust : (N, 6) held gust;
     gravity : [m/s^2]; out : (N, NX), written.
     """
@@ -152,8 +163,13 @@ def _rhs_body(x, u, amp, euler, have_euler, plant, gust, gravity, out) -> None:
         a = amp[i]
         if a != 0.0:
             a1, a2 = plant[i, P_A1], plant[i, P_A2]
-            if have_euler:
+            if mode == 1:
                 phi, theta, psi = euler[i, 0], euler[i, 1], euler[i, 2]
+            elif mode == 2:
+                phi, theta, psi = euler_near(
+                    qw, qx, qy, qz, base[i, 3], base[i, 4], base[i, 5], base[i, 6],
+                    euler[i, 0], euler[i, 1], euler[i, 2],
+                )  # fmt: skip
             else:
                 phi, theta, psi = euler_from_quat(qw, qx, qy, qz)
             s0 = a * (a1 * x[i, 0] - a2 * vx)
@@ -190,13 +206,22 @@ def _rhs_body(x, u, amp, euler, have_euler, plant, gust, gravity, out) -> None:
 @kernel
 def rhs(x, u, amp, plant, gust, gravity, out) -> None:
     """Right-hand side of ``eq:system`` (``_rhs_body``), Euler angles computed as needed."""
-    _rhs_body(x, u, amp, out, False, plant, gust, gravity, out)
+    _rhs_body(x, u, amp, out, 0, x, plant, gust, gravity, out)
 
 
 @kernel
 def rhs_with_euler(x, u, amp, euler, plant, gust, gravity, out) -> None:
     """Right-hand side of ``eq:system`` with the ZYX angles of ``x`` given (N, 3)."""
-    _rhs_body(x, u, amp, euler, True, plant, gust, gravity, out)
+    _rhs_body(x, u, amp, euler, 1, x, plant, gust, gravity, out)
+
+
+@kernel
+def rhs_near(x, base, u, amp, euler, plant, gust, gravity, out) -> None:
+    """Right-hand side of ``eq:system`` at an RK4 stage ``x`` of the step from ``base``
+    (N, NX), whose ZYX angles ``euler`` (N, 3) are known: the stage's angles follow from
+    them by :func:`~ppc_marl.core.kinematics.euler_near` (a few multiplications instead of
+    three inverse trigonometric calls per agent; equal to rounding)."""
+    _rhs_body(x, u, amp, euler, 2, base, plant, gust, gravity, out)
 
 
 @kernel

@@ -129,6 +129,92 @@ def euler_from_quat(w: float, x: float, y: float, z: float) -> tuple[float, floa
     return phi, theta, psi
 
 
+#: Largest tangent of an angle change (and sine of a pitch change) that
+#: :func:`euler_near` sums as a series; beyond it, or near gimbal lock, it calls
+#: :func:`euler_from_quat`. Through the 23rd power the first dropped term is below
+#: 2e-19 at 0.2, far under the rounding of the angle.
+NEAR_LIMIT = 0.2
+
+
+@kernel(inline=True)
+def _atan_small(z: float) -> float:
+    """``atan(z)`` for ``|z| <= NEAR_LIMIT``: Taylor series through z^23 by Horner's rule,
+    the coefficients ``(-1)^n / (2n + 1)`` written out (a straight line of FMAs)."""
+    z2 = z * z
+    r = -0.043478260869565216
+    r = r * z2 + 0.047619047619047616
+    r = r * z2 + -0.05263157894736842
+    r = r * z2 + 0.058823529411764705
+    r = r * z2 + -0.06666666666666667
+    r = r * z2 + 0.07692307692307693
+    r = r * z2 + -0.09090909090909091
+    r = r * z2 + 0.1111111111111111
+    r = r * z2 + -0.14285714285714285
+    r = r * z2 + 0.2
+    r = r * z2 + -0.3333333333333333
+    r = r * z2 + 1.0
+    return z * r
+
+
+@kernel(inline=True)
+def _asin_small(d: float) -> float:
+    """``asin(d)`` for ``|d| <= NEAR_LIMIT``: Taylor series through d^23 by Horner's rule,
+    the coefficients ``(2n)! / (4^n (n!)^2 (2n + 1))`` written out."""
+    d2 = d * d
+    r = 0.0073125258735988454
+    r = r * d2 + 0.008390335809616815
+    r = r * d2 + 0.009761609529194078
+    r = r * d2 + 0.011551800896139705
+    r = r * d2 + 0.01396484375
+    r = r * d2 + 0.017352764423076924
+    r = r * d2 + 0.022372159090909092
+    r = r * d2 + 0.030381944444444444
+    r = r * d2 + 0.044642857142857144
+    r = r * d2 + 0.075
+    r = r * d2 + 0.16666666666666666
+    r = r * d2 + 1.0
+    return d * r
+
+
+@kernel(inline=True)
+def _wrap_pi(a: float) -> float:
+    """``a`` wrapped into (-pi, pi] (it is at most one turn off)."""
+    if a > math.pi:
+        return a - 2.0 * math.pi
+    if a <= -math.pi:
+        return a + 2.0 * math.pi
+    return a
+
+
+@kernel(inline=True)
+def euler_near(w, x, y, z, w0, x0, y0, z0, phi0, theta0, psi0):
+    """:func:`euler_from_quat` of ``(w, x, y, z)`` from the known angles
+    ``(phi0, theta0, psi0)`` of a nearby quaternion ``(w0, x0, y0, z0)``: each angle is
+    the known one plus the small change between them, summed as a series (an RK4 stage
+    is a fraction of a step from its base state). Equal to the direct formulas to
+    rounding; falls back to them for a large change or near gimbal lock."""
+    s = 2.0 * (w * y - z * x)
+    s0 = 2.0 * (w0 * y0 - z0 * x0)
+    if abs(s) > 1.0 - 1e-6 or abs(s0) > 1.0 - 1e-6:
+        return euler_from_quat(w, x, y, z)
+    # phi = atan2(Y, X): the change from (X0, Y0) to (X, Y) is atan(cross / dot)
+    xp, yp = 1.0 - 2.0 * (x * x + y * y), 2.0 * (w * x + y * z)
+    xp0, yp0 = 1.0 - 2.0 * (x0 * x0 + y0 * y0), 2.0 * (w0 * x0 + y0 * z0)
+    cross, dot = xp0 * yp - yp0 * xp, xp0 * xp + yp0 * yp
+    # psi likewise
+    xs, ys = 1.0 - 2.0 * (y * y + z * z), 2.0 * (w * z + x * y)
+    xs0, ys0 = 1.0 - 2.0 * (y0 * y0 + z0 * z0), 2.0 * (w0 * z0 + x0 * y0)
+    cross_s, dot_s = xs0 * ys - ys0 * xs, xs0 * xs + ys0 * ys
+    # theta = asin(s): sin(theta - theta0) = s cos(theta0) - cos(theta) s0
+    d = s * math.sqrt(1.0 - s0 * s0) - math.sqrt(1.0 - s * s) * s0
+    lim = NEAR_LIMIT
+    if not (abs(cross) <= lim * dot and abs(cross_s) <= lim * dot_s and abs(d) <= lim):
+        return euler_from_quat(w, x, y, z)
+    phi = _wrap_pi(phi0 + _atan_small(cross / dot))
+    psi = _wrap_pi(psi0 + _atan_small(cross_s / dot_s))
+    return phi, theta0 + _asin_small(d), psi
+
+
 @kernel
 def quat_from_euler(phi: float, theta: float, psi: float) -> tuple[float, float, float, float]:
     """Unit quaternion ``(w, x, y, z)`` of ZYX Euler angles, as a tuple."""

@@ -30,7 +30,14 @@ import numpy as np
 from numba import prange
 
 from ..core.arrays import copy1, copy2, fill1
-from ..core.dynamics import finish_step, gust_update, rhs, rhs_with_euler, sinusoid_factors
+from ..core.dynamics import (
+    euler_rows,
+    finish_step,
+    gust_update,
+    rhs_near,
+    rhs_with_euler,
+    sinusoid_factors,
+)
 from ..core.envelopes import edge_margins
 from ..core.formation import edge_errors, gather_view
 from ..core.jit import kernel
@@ -208,22 +215,22 @@ def _advance_sinusoid(plant, amp, row) -> None:
 @kernel(inline=True)
 def _rk4_held(x, t, dt, plant, gust, physics, w, have_euler) -> None:
     """One classical RK4 step of ``x`` with the action ``w.act[U]`` held; stage 1 reuses
-    ``w.euler`` when ``have_euler``, ``w.amp[0]`` holds the factors at ``t``. The result
-    is left in ``x``, not normalized."""
+    ``w.euler`` when ``have_euler`` (else fills it), stages 2-4 derive their angles from
+    it; ``w.amp[0]`` holds the factors at ``t``. The result is left in ``x``, not
+    normalized."""
     k, xs, u = w.stage, w.stage[XS], w.act[U]
     g = physics.gravity
     _advance_sinusoid(plant, w.amp, 1)
     _advance_sinusoid(plant, w.amp, 2)
-    if have_euler:
-        rhs_with_euler(x, u, w.amp[0], w.euler, plant, gust, g, k[0])
-    else:
-        rhs(x, u, w.amp[0], plant, gust, g, k[0])
+    if not have_euler:
+        euler_rows(x, w.euler)
+    rhs_with_euler(x, u, w.amp[0], w.euler, plant, gust, g, k[0])
     for st in range(1, 4):
         h = dt if st == 3 else 0.5 * dt
         for i in range(x.shape[0]):
             for c in range(NX):
                 xs[i, c] = x[i, c] + h * k[st - 1, i, c]
-        rhs(xs, u, w.amp[2 if st == 3 else 1], plant, gust, g, k[st])
+        rhs_near(xs, x, u, w.amp[2 if st == 3 else 1], w.euler, plant, gust, g, k[st])
     for i in range(x.shape[0]):
         for c in range(NX):
             x[i, c] += dt / 6.0 * (k[0, i, c] + 2.0 * k[1, i, c] + 2.0 * k[2, i, c] + k[3, i, c])
