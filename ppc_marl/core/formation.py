@@ -57,6 +57,23 @@ def team_euler(x, euler) -> None:
         )
 
 
+@kernel(inline=True)
+def _same_rho_p(design, k) -> bool:
+    return (
+        design[k, D_RHO_P_FLOOR] == design[k - 1, D_RHO_P_FLOOR]
+        and design[k, D_L_P] == design[k - 1, D_L_P]
+    )
+
+
+@kernel(inline=True)
+def _same_rho_q(design, k) -> bool:
+    return (
+        design[k, D_RHO_Q0] == design[k - 1, D_RHO_Q0]
+        and design[k, D_RHO_Q_INF] == design[k - 1, D_RHO_Q_INF]
+        and design[k, D_L_Q] == design[k - 1, D_L_Q]
+    )
+
+
 @kernel(internal=True)
 def edge_errors(x, t, topo, design, euler, err) -> None:
     """Every edge's errors and envelopes at state ``x`` (N, NX) and time ``t`` [s] into
@@ -72,8 +89,18 @@ def edge_errors(x, t, topo, design, euler, err) -> None:
         err[k, E_EP] = d - design[k, D_D2]
         for n in range(3):
             err[k, E_EQ + n] = wrap_angle(euler[a, n] - euler[b, n] - design[k, D_Q_DES + n])
-        err[k, E_RHO_P] = rho_p_at(t, design[k, D_RHO_P_FLOOR], design[k, D_L_P])
-        err[k, E_RHO_Q] = rho_exp(t, design[k, D_RHO_Q0], design[k, D_RHO_Q_INF], design[k, D_L_Q])
+        # edges usually share their envelope parameters: the previous edge's envelope is
+        # then reused (the same expression, one exp fewer)
+        if k > 0 and _same_rho_p(design, k):
+            err[k, E_RHO_P] = err[k - 1, E_RHO_P]
+        else:
+            err[k, E_RHO_P] = rho_p_at(t, design[k, D_RHO_P_FLOOR], design[k, D_L_P])
+        if k > 0 and _same_rho_q(design, k):
+            err[k, E_RHO_Q] = err[k - 1, E_RHO_Q]
+        else:
+            err[k, E_RHO_Q] = rho_exp(
+                t, design[k, D_RHO_Q0], design[k, D_RHO_Q_INF], design[k, D_L_Q]
+            )
 
 
 @kernel(internal=True)

@@ -191,9 +191,11 @@ class FormationBatchEnv:
         return obs.reshape(self.num_envs, -1)
 
     def freeze(self, copies) -> None:
-        """Stop stepping ``copies`` until the next ``reset()``, as if their episodes had
-        ended (``autoreset=False`` only): their state, monitor and observations stay as
-        they are. The judge freezes a copy whose policy failed."""
+        """Stop stepping ``copies`` until the next ``reset()``, as if their episodes had ended.
+
+        Only with ``autoreset=False``: their state, monitor and observations stay as they
+        are. The judge freezes a copy whose policy failed.
+        """
         if self.autoreset:
             raise RuntimeError("freeze() needs autoreset=False (a finished copy would restart)")
         idx = np.asarray(copies, dtype=np.int64)
