@@ -55,6 +55,7 @@ __all__ = [
     "rhs_with_euler",
     "rhs_near",
     "euler_rows",
+    "euler_rows_near",
     "rhs_at_time",
     "finish_step",
     "gust_update",
@@ -104,6 +105,17 @@ def euler_rows(x, out) -> None:
     """ZYX Euler angles of one team's agents into ``out`` (N, 3), from ``x`` (N, NX)."""
     for i in range(x.shape[0]):
         out[i, 0], out[i, 1], out[i, 2] = euler_from_quat(x[i, 3], x[i, 4], x[i, 5], x[i, 6])
+
+
+@kernel(inline=True)
+def euler_rows_near(x, base, euler) -> None:
+    """ZYX Euler angles of ``x`` (N, NX) into ``euler`` (N, 3), which holds those of the
+    nearby state ``base`` (N, NX) (a step's start; :func:`~ppc_marl.core.kinematics.euler_near`)."""
+    for i in range(x.shape[0]):
+        euler[i, 0], euler[i, 1], euler[i, 2] = euler_near(
+            x[i, 3], x[i, 4], x[i, 5], x[i, 6], base[i, 3], base[i, 4], base[i, 5], base[i, 6],
+            euler[i, 0], euler[i, 1], euler[i, 2],
+        )  # fmt: skip
 
 
 @kernel

@@ -44,7 +44,7 @@ from .records import (
     X_W,
 )
 
-__all__ = ["team_euler", "edge_errors", "gather_view"]
+__all__ = ["team_euler", "edge_errors", "edge_errors_given", "gather_view"]
 
 
 @kernel
@@ -80,6 +80,12 @@ def edge_errors(x, t, topo, design, euler, err) -> None:
     ``err`` (M, EDGE_ERR): ``e_p`` [m^2], wrapped ``e_q`` [rad], ``rho_p``, ``rho_q``;
     ``euler`` (N, 3) is written with every agent's ZYX angles."""
     team_euler(x, euler)
+    edge_errors_given(x, t, topo, design, euler, err)
+
+
+@kernel(internal=True)
+def edge_errors_given(x, t, topo, design, euler, err) -> None:
+    """:func:`edge_errors` with ``euler`` (N, 3) already holding the angles of ``x``."""
     for k in range(topo.ends.shape[0]):
         a, b = topo.ends[k, 0], topo.ends[k, 1]
         d = 0.0

@@ -42,7 +42,18 @@ from ..task.termination import REASONS
 from .engine import StepEngine
 from .options import validate_seed
 from .parallel import FormationParallelEnv
-from .step import A_COST, A_REWARD, A_SATURATED, C_DONE, C_REASON, C_TRUNCATED, O_EP, O_EQ, O_MARGIN
+from .step import (
+    A_COST,
+    A_REWARD,
+    A_SATURATED,
+    C_DONE,
+    C_FAILED,
+    C_REASON,
+    C_TRUNCATED,
+    O_EP,
+    O_EQ,
+    O_MARGIN,
+)
 
 __all__ = ["FormationBatchEnv"]
 
@@ -285,46 +296,49 @@ class FormationBatchEnv:
         n, size = self.n_agents, self.layout.size
         frozen = self._frozen.copy()
         out = eng.step(frozen, actions, size)
-        codes = out.copy[:, C_REASON].copy()
+        codes = out.copy[:, C_REASON]
         done = out.copy[:, C_DONE] > 0
         truncated = out.copy[:, C_TRUNCATED] > 0
-        # per-step arrays (copies x agents / edges) for evaluation, before any reset
-        self.last_costs = out.agent[:, :, A_COST].copy()
-        self.last_terms = out.terms.copy()
-        self.last_flags = out.flags.copy()
-        self.last_margins = out.edge[:, :, O_MARGIN].copy()
-        self.last_e_p = out.edge[:, :, O_EP].copy()
-        self.last_e_q = out.edge[:, :, O_EQ : O_EQ + 3].copy()
-        self.last_u = out.u.copy()
+        # per-step arrays (copies x agents / edges) for evaluation (fresh every step)
+        self.last_costs = out.agent[:, :, A_COST]
+        self.last_terms = out.terms
+        self.last_flags = out.flags
+        self.last_margins = out.edge[:, :, O_MARGIN]
+        self.last_e_p = out.edge[:, :, O_EP]
+        self.last_e_q = out.edge[:, :, O_EQ : O_EQ + 3]
+        self.last_u = out.u
         self.last_saturated = out.agent[:, :, A_SATURATED] > 0
         self.last_done = done
         self.last_terminated = codes > 0
         self.last_reason_codes = codes
         rewards = out.agent[:, :, A_REWARD].reshape(-1).astype(np.float32)
-        obs = out.obs
         finished = np.flatnonzero(done)
         infos = [self._empty_info] * self.num_envs
         if len(finished):
-            ends = out.term_obs.reshape(self.num_envs, size)
-            if self.autoreset:
-                self._check_failed(eng.start(finished, obs), finished)
+            if self.autoreset:  # the kernel started their next episodes
+                self._check_failed(out.copy[finished, C_FAILED] > 0, finished)
             else:
                 self._frozen[finished] = True
-            ended = finished.tolist()
-            trunc_l = truncated[finished].tolist()
-            costs_l = self.last_costs[finished].tolist()
-            for c, tr, cost in zip(ended, trunc_l, costs_l, strict=True):
-                why = None if codes[c] == 0 else REASONS[codes[c]]
-                base = c * n
-                for i in range(n):
-                    infos[base + i] = {
-                        "terminal_observation": ends[base + i],
-                        "TimeLimit.truncated": tr,
-                        "termination_reason": why,
-                        "cost": cost[i],
-                    }
+            self._fill_end_infos(infos, finished, out.term_obs, codes, truncated)
         dones = np.repeat(done | frozen, n)
-        return obs.reshape(self.num_envs, size), rewards, dones, infos
+        return out.obs.reshape(self.num_envs, size), rewards, dones, infos
+
+    def _fill_end_infos(self, infos, finished, term_obs, codes, truncated) -> None:
+        """The infos of every entry of the copies ``finished`` (their episodes ended)."""
+        n = self.n_agents
+        rows = (finished[:, None] * n + np.arange(n)).reshape(-1)
+        ends = list(term_obs.reshape(self.num_envs, -1)[rows])
+        costs = self.last_costs[finished].reshape(-1).tolist()
+        reasons = [None if c == 0 else REASONS[c] for c in codes[finished].tolist()]
+        trunc = truncated[finished].tolist()
+        for j, e in enumerate(rows.tolist()):
+            c = j // n
+            infos[e] = {
+                "terminal_observation": ends[j],
+                "TimeLimit.truncated": trunc[c],
+                "termination_reason": reasons[c],
+                "cost": costs[j],
+            }
 
     @property
     def last_reasons(self) -> list:

@@ -15,6 +15,7 @@ from .step import (
     CHUNKS,
     COPY_OUT,
     EDGE_OUT,
+    StepInput,
     StepOutput,
     TaskSpec,
     start_range,
@@ -76,18 +77,20 @@ class StepEngine:
             int(max_cycles),
             int(n_slots),
             bool(observe_position),
+            bool(autoreset),
         )
         self.autoreset = bool(autoreset)
         self.obs_dtype = np.dtype(obs_dtype)
         self.obs_size = None
         n, m = scn.n_agents, scn.n_edges
-        self._buffers = dict(
-            agent=np.zeros((b, n, AGENT_OUT.width)),
-            terms=np.zeros((b, N_TERMS, n)),
-            u=np.zeros((b, n, 6)),
-            edge=np.zeros((b, m, EDGE_OUT.width)),
-            flags=np.zeros((b, m, 3)),
-            copy=np.zeros((b, COPY_OUT.width), np.int64),
+        n, m = scn.n_agents, scn.n_edges
+        self._shapes = dict(
+            agent=((b, n, AGENT_OUT.width), np.float64),
+            terms=((b, N_TERMS, n), np.float64),
+            u=((b, n, 6), np.float64),
+            edge=((b, m, EDGE_OUT.width), np.float64),
+            flags=((b, m, 3), np.float64),
+            copy=((b, COPY_OUT.width), np.int64),
         )
 
     @property
@@ -114,19 +117,22 @@ class StepEngine:
 
     def step(self, frozen: np.ndarray, actions: np.ndarray, size: int) -> StepOutput:
         """One control period of every copy not ``frozen`` (B,) bool, raw actions
-        (B, N, 6) float64. Observations are fresh arrays; the rest of the output is
-        overwritten by the next call."""
+        (B, N, 6) float64; with ``autoreset`` a copy that finished starts its next
+        episode (``copy[:, C_FAILED]`` marks one whose formation could not be drawn).
+        Every output array is fresh (the caller may keep them)."""
         b = self.n_copies
         n = self.scenario.n_agents
         out = StepOutput(
             obs=np.empty((b, n, size), self.obs_dtype),
             term_obs=np.empty((b, n, size), self.obs_dtype),
-            **self._buffers,
+            **{k: np.empty(shape, dtype) for k, (shape, dtype) in self._shapes.items()},
         )
+        inputs = StepInput(frozen, actions)
+        args = (inputs, *self.batch, *self.setup, self.spec, self.task, out)
         if b >= PARALLEL_MIN_COPIES:
-            step_parallel(min(b, CHUNKS), frozen, actions, *self.batch, *self.setup, self.task, out)
+            step_parallel(min(b, CHUNKS), *args)
         else:
-            step_range(0, b, frozen, actions, *self.batch, *self.setup, self.task, out)
+            step_range(0, b, *args)
         return out
 
     def start(self, copies, obs: np.ndarray, given: bool = False) -> np.ndarray:

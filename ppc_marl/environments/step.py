@@ -5,12 +5,13 @@ copy and with no Python work per copy: clip and scale the actions, run one contr
 period with them held (:func:`~ppc_marl.sim.closed_loop.held_period`: K RK4 steps,
 bookkeeping at each), draw the period's gust noise from the copy's own stream, score
 the period (:func:`~ppc_marl.task.reward.score`), decide the episode's end and
-observe. A ``frozen`` copy (finished, without autoreset) is only observed.
+observe; a copy whose episode ended starts its next one at once when the task says
+``autoreset`` (its terminal observation kept in ``term_obs``), in the same parallel
+pass. A ``frozen`` copy (finished, without autoreset) is only observed.
 
 :func:`start_range` starts new episodes in chosen copies (draws from each copy's
 stream, or the initial state given in ``state.init``) and observes them: an env's
-``reset``, and the batched env's autoreset of the copies that finished (their
-terminal observation kept by the step before).
+``reset`` and the batched env's ``reset``.
 
 :class:`~ppc_marl.environments.parallel.FormationParallelEnv` is the one-copy view of
 these kernels, :class:`~ppc_marl.environments.batch.FormationBatchEnv` the batched one.
@@ -38,6 +39,7 @@ from ..task.termination import end_reason
 
 __all__ = [
     "TaskSpec",
+    "StepInput",
     "StepOutput",
     "AGENT_OUT",
     "EDGE_OUT",
@@ -62,6 +64,14 @@ class TaskSpec(NamedTuple):
     max_cycles: int
     n_slots: int
     with_position: bool
+    autoreset: bool  # a finished copy starts its next episode within the step
+
+
+class StepInput(NamedTuple):
+    """What one call steps with, per copy."""
+
+    frozen: np.ndarray  # (B,) bool: only observed (finished, without autoreset)
+    actions: np.ndarray  # (B, N, 6) float64 raw actions
 
 
 #: Columns of ``StepOutput.agent`` (B, N, width), ``.edge`` (B, M, width), ``.copy`` (B, width).
@@ -84,7 +94,7 @@ class StepOutput(NamedTuple):
     edge: np.ndarray  # (B, M, EDGE_OUT) e_p [m^2], e_q [rad], worst normalized margin
     flags: np.ndarray  # (B, M, 3) task.reward.FLAG_NAMES
     copy: np.ndarray  # (B, COPY_OUT) int64: reason (task.termination.REASONS), truncated,
-    #                   done, failed (no valid formation could be drawn)
+    #                   done, failed (the autoreset could not draw a valid formation)
 
 
 @kernel(internal=True)
@@ -164,17 +174,20 @@ def _step(b, actions, batch, setup, task, out, w, scratch) -> None:
 
 @kernel
 def step_range(
-    lo, hi, frozen, actions, plant, state, monitor, topo, design, physics, task, out
+    lo, hi, inputs, plant, state, monitor, topo, design, physics, spec, task, out
 ) -> None:
-    """Copies ``lo .. hi - 1`` (serial): one control period each with its raw actions
-    (B, N, 6) float64, or only an observation where ``frozen`` (B,) bool. The records
-    come unpacked (a ``Batch`` and a ``Setup``): numba's ``prange`` cannot pass nested
-    records to :func:`step_parallel`'s body."""
+    """Copies ``lo .. hi - 1`` (serial): one control period each with its raw actions,
+    or only an observation where frozen (``inputs``: :class:`StepInput`); under
+    ``task.autoreset`` a copy that finished starts its next episode (``spec``: the
+    scenario's :class:`~ppc_marl.core.records.SamplingSpec`). The records come unpacked
+    (a ``Batch`` and a ``Setup``): numba's ``prange`` cannot pass nested records to
+    :func:`step_parallel`'s body."""
     batch, setup = Batch(plant, state, monitor), Setup(topo, design, physics)
     n = batch.state.x.shape[1]
     w = make_work(n, setup.topo.ends.shape[0], setup.topo.max_degree)
     scratch = np.zeros((2, n, 6))
     period = setup.physics.substeps * setup.physics.dt
+    frozen = inputs.frozen
     for b in range(lo, hi):
         _clear(b, out)
         if frozen[b] and batch.monitor.counts[b, Count.DIVERGED] > 0:
@@ -190,28 +203,34 @@ def step_range(
                 out.obs[b],
             )
         else:
-            _step(b, actions, batch, setup, task, out, w, scratch)
+            _step(b, inputs.actions, batch, setup, task, out, w, scratch)
+            if task.autoreset and out.copy[b, C_DONE] > 0:
+                if start_copy(b, False, spec, batch, setup, w):
+                    x = batch.state.x[b]
+                    observe(x, 0.0, task.n_slots, task.with_position, setup, w, out.obs[b])
+                else:
+                    out.copy[b, C_FAILED] = 1
 
 
 @kernel(parallel=True)
 def step_parallel(
-    n_chunks, frozen, actions, plant, state, monitor, topo, design, physics, task, out
+    n_chunks, inputs, plant, state, monitor, topo, design, physics, spec, task, out
 ) -> None:
     """:func:`step_range` with ``n_chunks`` chunks of copies spread over the cores (the
     parallel body is only that call: the writes happen in the serial kernel)."""
-    nb = frozen.shape[0]
+    nb = inputs.frozen.shape[0]
     for ch in prange(n_chunks):
         step_range(
             ch * nb // n_chunks,
             (ch + 1) * nb // n_chunks,
-            frozen,
-            actions,
+            inputs,
             plant,
             state,
             monitor,
             topo,
             design,
             physics,
+            spec,
             task,
             out,
         )

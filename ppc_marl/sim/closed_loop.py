@@ -32,6 +32,7 @@ from numba import prange
 from ..core.arrays import copy1, copy2, fill1
 from ..core.dynamics import (
     euler_rows,
+    euler_rows_near,
     finish_step,
     gust_update,
     rhs_near,
@@ -217,7 +218,7 @@ def _rk4_held(x, t, dt, plant, gust, physics, w, have_euler) -> None:
     """One classical RK4 step of ``x`` with the action ``w.act[U]`` held; stage 1 reuses
     ``w.euler`` when ``have_euler`` (else fills it), stages 2-4 derive their angles from
     it; ``w.amp[0]`` holds the factors at ``t``. The result is left in ``x``, not
-    normalized."""
+    normalized, and the step's start in ``w.stage[XS]``."""
     k, xs, u = w.stage, w.stage[XS], w.act[U]
     g = physics.gravity
     _advance_sinusoid(plant, w.amp, 1)
@@ -233,6 +234,7 @@ def _rk4_held(x, t, dt, plant, gust, physics, w, have_euler) -> None:
         rhs_near(xs, x, u, w.amp[2 if st == 3 else 1], w.euler, plant, gust, g, k[st])
     for i in range(x.shape[0]):
         for c in range(NX):
+            xs[i, c] = x[i, c]
             x[i, c] += dt / 6.0 * (k[0, i, c] + 2.0 * k[1, i, c] + 2.0 * k[2, i, c] + k[3, i, c])
     copy1(w.amp[0], w.amp[2])
 
@@ -303,7 +305,10 @@ def held_step(x, t, plant, gust, setup, monitor, b, w, have_euler) -> bool:
     if not finish_step(x):
         mark_diverged(monitor, b, t + dt)
         return False
-    track(x, t + dt, b, setup, monitor, w)
+    # the angles at the step's end follow from those at its start (w.euler), as the
+    # stages' do; every period's first stage computes them afresh, so nothing drifts
+    euler_rows_near(x, w.stage[XS], w.euler)
+    track(x, t + dt, b, setup, monitor, w, True)
     return True
 
 

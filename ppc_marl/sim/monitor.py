@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 
 from ..core.envelopes import edge_margins
-from ..core.formation import edge_errors
+from ..core.formation import edge_errors, edge_errors_given
 from ..core.jit import kernel
 from ..core.records import (
     D_C_COL,
@@ -73,16 +73,20 @@ def reset_monitor(monitor, b) -> None:
 
 
 @kernel(internal=True)
-def track(x, t, b, setup, monitor, w) -> bool:
+def track(x, t, b, setup, monitor, w, euler_known=False) -> bool:
     """Bookkeeping of copy ``b`` at state ``x`` (N, NX) and time ``t`` [s].
 
     Leaves the edge errors, envelopes and Euler angles of ``x`` in the work arrays
-    (``w.err``, ``w.euler``) for the caller to reuse. Returns whether a distance or
-    orientation envelope is left at ``x``.
+    (``w.err``, ``w.euler``) for the caller to reuse; ``euler_known``: ``w.euler``
+    already holds the angles of ``x``. Returns whether a distance or orientation
+    envelope is left at ``x``.
     """
     design = setup.design
     err = w.err
-    edge_errors(x, t, setup.topo, design, w.euler, err)
+    if euler_known:
+        edge_errors_given(x, t, setup.topo, design, w.euler, err)
+    else:
+        edge_errors(x, t, setup.topo, design, w.euler, err)
     me = monitor.edge[b]
     viol = coll = conn = False
     for k in range(err.shape[0]):
