@@ -47,6 +47,7 @@ __all__ = [
     "FormationBatchEnv",
     "FormationJointEnv",
     "FormationParallelEnv",
+    "FormationTorchRLEnv",
     "GradientPolicy",
     "Graph",
     "InitialState",
@@ -83,4 +84,14 @@ def __getattr__(name: str):
                 "pip install 'ppc_marl[rl]'; FormationBatchEnv is the same env without it"
             ) from exc
         return SharedPolicyVecEnv
+    # FormationTorchRLEnv needs torchrl (the "torchrl" extra): imported on first use
+    if name == "FormationTorchRLEnv":
+        try:
+            from .rl.torchrl_env import FormationTorchRLEnv
+        except ModuleNotFoundError as exc:
+            raise ModuleNotFoundError(
+                f"FormationTorchRLEnv needs the torchrl extra ({exc.name} is missing): "
+                "pip install 'ppc_marl[torchrl]'"
+            ) from exc
+        return FormationTorchRLEnv
     raise AttributeError(f"module 'ppc_marl' has no attribute {name!r}")

@@ -117,7 +117,43 @@ def _vmas_stepper(copies: int):
     return (lambda: env.step(actions)), copies * 4
 
 
+def _torchrl_stepper(copies: int, which: str = "ours", terminate: bool = True):
+    """A TorchRL env of ``copies`` teams of 4 stepped as a collector does
+    (``step_and_maybe_reset``) with fixed uniform random actions: ours
+    (:class:`~ppc_marl.FormationTorchRLEnv` on ``default``) or TorchRL's ``VmasEnv``
+    ``navigation`` on the CPU."""
+    try:
+        import torch
+
+        if which == "ours":
+            import ppc_marl
+
+            kw = {} if terminate else {"terminate_on": ()}
+            env = ppc_marl.FormationTorchRLEnv("default", n_copies=copies, seed=0, **kw)
+        else:
+            from torchrl.envs.libs.vmas import VmasEnv
+
+            env = VmasEnv(
+                "navigation", num_envs=copies, n_agents=4, device="cpu", continuous_actions=True,
+                seed=0,
+            )  # fmt: skip
+    except ImportError:
+        return None
+    torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+    spec = env.full_action_spec[("agents", "action")]
+    gen = torch.Generator().manual_seed(0)
+    action = (torch.rand(spec.shape, generator=gen) * 2 - 1).to(spec.dtype)
+    td = [env.reset()]
+
+    def step():
+        td[0].set(("agents", "action"), action)
+        td[0] = env.step_and_maybe_reset(td[0])[1]
+
+    return step, copies * 4
+
+
 STEPPERS = {
+    "torchrl": _torchrl_stepper,
     "parallel_env": _parallel_env_stepper,
     "mpe2": _mpe2_stepper,
     "batch": _batch_stepper,

@@ -134,13 +134,25 @@ def euler_from_quat(w: float, x: float, y: float, z: float) -> tuple[float, floa
 #: :func:`euler_from_quat`. Through the 23rd power the first dropped term is below
 #: 2e-19 at 0.2, far under the rounding of the angle.
 NEAR_LIMIT = 0.2
+#: Below it the series stop at the 11th power (a step's change usually is): the first
+#: dropped term is below 1e-17 of the angle at 0.05.
+SHORT_LIMIT = 0.05
 
 
 @kernel(inline=True)
 def _atan_small(z: float) -> float:
     """``atan(z)`` for ``|z| <= NEAR_LIMIT``: Taylor series through z^23 by Horner's rule,
-    the coefficients ``(-1)^n / (2n + 1)`` written out (a straight line of FMAs)."""
+    the coefficients ``(-1)^n / (2n + 1)`` written out (a straight line of FMAs); for
+    ``|z| <= SHORT_LIMIT`` through z^11 (the first dropped term is below 1e-17 of z)."""
     z2 = z * z
+    if z2 <= SHORT_LIMIT * SHORT_LIMIT:
+        r = -0.09090909090909091
+        r = r * z2 + 0.1111111111111111
+        r = r * z2 + -0.14285714285714285
+        r = r * z2 + 0.2
+        r = r * z2 + -0.3333333333333333
+        r = r * z2 + 1.0
+        return z * r
     r = -0.043478260869565216
     r = r * z2 + 0.047619047619047616
     r = r * z2 + -0.05263157894736842
@@ -159,8 +171,17 @@ def _atan_small(z: float) -> float:
 @kernel(inline=True)
 def _asin_small(d: float) -> float:
     """``asin(d)`` for ``|d| <= NEAR_LIMIT``: Taylor series through d^23 by Horner's rule,
-    the coefficients ``(2n)! / (4^n (n!)^2 (2n + 1))`` written out."""
+    the coefficients ``(2n)! / (4^n (n!)^2 (2n + 1))`` written out; for
+    ``|d| <= SHORT_LIMIT`` through d^11."""
     d2 = d * d
+    if d2 <= SHORT_LIMIT * SHORT_LIMIT:
+        r = 0.022372159090909092
+        r = r * d2 + 0.030381944444444444
+        r = r * d2 + 0.044642857142857144
+        r = r * d2 + 0.075
+        r = r * d2 + 0.16666666666666666
+        r = r * d2 + 1.0
+        return d * r
     r = 0.0073125258735988454
     r = r * d2 + 0.008390335809616815
     r = r * d2 + 0.009761609529194078

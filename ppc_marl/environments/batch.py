@@ -55,7 +55,28 @@ from .step import (
     O_MARGIN,
 )
 
-__all__ = ["FormationBatchEnv"]
+__all__ = ["FormationBatchEnv", "validated_actions"]
+
+
+def validated_actions(actions, n_copies: int, n_agents: int) -> np.ndarray:
+    """``actions`` as a contiguous float64 array (n_copies * n_agents, 6), or a
+    ``ValueError`` naming the shape, the dtype or the first entry (copy, agent) with a
+    non-finite action."""
+    a = np.asarray(actions)
+    num = n_copies * n_agents
+    if a.shape != (num, 6):
+        raise ValueError(f"actions must have shape ({num}, 6), got {a.shape}")
+    if a.dtype.kind not in "fiu":
+        raise ValueError(f"actions must be numeric, got dtype {a.dtype}")
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    bad = np.flatnonzero(~np.isfinite(a).all(axis=1))
+    if len(bad):
+        e = int(bad[0])
+        raise ValueError(
+            f"entry {e} (copy {e // n_agents}, agent_{e % n_agents}) has a "
+            f"non-finite action {a[e].tolist()}"
+        )
+    return a
 
 
 class FormationBatchEnv:
@@ -201,6 +222,62 @@ class FormationBatchEnv:
         self.reset_infos = [{} for _ in range(self.num_envs)]
         return obs.reshape(self.num_envs, -1)
 
+    @property
+    def started(self) -> bool:
+        """Whether ``reset()`` has been called."""
+        return self._started
+
+    @property
+    def seed_pending(self) -> np.ndarray:
+        """(n_copies,) bool: the copies given a seed for their next reset."""
+        return np.array([s is not None for s in self._copy_seeds])
+
+    def reset_copies(self, copies) -> np.ndarray:
+        """Start new episodes in ``copies`` only; the other copies go on undisturbed.
+
+        What a partial reset of a vectorized env does (TorchRL's ``_reset`` mask): the
+        copies restart from a seed given to them (:meth:`seed`, :meth:`seed_copies`) or
+        continue their streams, and run again if they were frozen. A pending
+        :meth:`step_async` is dropped.
+
+        Parameters
+        ----------
+        copies : array_like of int, shape (K,)
+            Distinct copy indices in ``[0, n_copies)``.
+
+        Returns
+        -------
+        ndarray, shape (K, N, layout.size)
+            Their first observations (dtype ``obs_dtype``).
+
+        Raises
+        ------
+        RuntimeError
+            Before the first ``reset()``.
+        ValueError
+            If an index is out of range or repeated, or a formation could not be drawn.
+        """
+        if not self._started:
+            raise RuntimeError("reset() must be called before reset_copies()")
+        idx = np.asarray(copies, dtype=np.int64).reshape(-1)
+        if idx.size and (idx.min() < 0 or idx.max() >= self.n_copies):
+            raise ValueError(
+                f"reset_copies: copies must be in [0, {self.n_copies}), got {idx.tolist()}"
+            )
+        if len(np.unique(idx)) != len(idx):
+            raise ValueError(f"reset_copies: repeated copies in {idx.tolist()}")
+        eng = self.engine
+        seeded = [int(b) for b in idx if self._copy_seeds[b] is not None]
+        if seeded:
+            eng.seed(seeded, [self._copy_seeds[b] for b in seeded])
+            for b in seeded:
+                self._copy_seeds[b] = None
+        self._actions = None
+        obs = np.zeros((self.n_copies, self.n_agents, self.layout.size), eng.obs_dtype)
+        self._check_failed(eng.start(idx, obs), idx)
+        self._frozen[idx] = False
+        return obs[idx]
+
     def freeze(self, copies) -> None:
         """Stop stepping ``copies`` until the next ``reset()``, as if their episodes had ended.
 
@@ -245,20 +322,8 @@ class FormationBatchEnv:
         """
         if not self._started:
             raise RuntimeError("reset() must be called before step()")
-        a = np.asarray(actions)
-        if a.shape != (self.num_envs, 6):
-            raise ValueError(f"actions must have shape ({self.num_envs}, 6), got {a.shape}")
-        if a.dtype.kind not in "fiu":
-            raise ValueError(f"actions must be numeric, got dtype {a.dtype}")
-        a = a.astype(np.float64)
-        bad = np.flatnonzero(~np.isfinite(a).all(axis=1))
-        if len(bad):
-            e = int(bad[0])
-            raise ValueError(
-                f"entry {e} (copy {e // self.n_agents}, agent_{e % self.n_agents}) has a "
-                f"non-finite action {a[e].tolist()}"
-            )
-        self._actions = np.ascontiguousarray(a).reshape(self.n_copies, self.n_agents, 6)
+        a = validated_actions(actions, self.n_copies, self.n_agents)
+        self._actions = a.reshape(self.n_copies, self.n_agents, 6)
 
     def step_wait(self):
         """SB3 VecEnv.step_wait: step every copy by one control period.

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..core.records import NX
 from ..core.rng import seeded_states
 from ..scenario.packing import new_batch, pack_sampling, pack_setup
 from ..task.actions import action_box
@@ -125,6 +126,7 @@ class StepEngine:
         out = StepOutput(
             obs=np.empty((b, n, size), self.obs_dtype),
             term_obs=np.empty((b, n, size), self.obs_dtype),
+            term_x=np.empty((b, n, NX)),
             **{k: np.empty(shape, dtype) for k, (shape, dtype) in self._shapes.items()},
         )
         inputs = StepInput(frozen, actions)

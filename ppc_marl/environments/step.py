@@ -77,10 +77,10 @@ class StepInput(NamedTuple):
 #: Columns of ``StepOutput.agent`` (B, N, width), ``.edge`` (B, M, width), ``.copy`` (B, width).
 AGENT_OUT = Layout(("reward", 1), ("cost", 1), ("saturated", 1))
 EDGE_OUT = Layout(("e_p", 1), ("e_q", 3), ("margin", 1))  # at the step's end; worst margin of it
-COPY_OUT = Layout(("reason", 1), ("truncated", 1), ("done", 1), ("failed", 1))
+COPY_OUT = Layout(("reason", 1), ("truncated", 1), ("done", 1), ("failed", 1), ("periods", 1))
 A_REWARD, A_COST, A_SATURATED = AGENT_OUT.start("reward", "cost", "saturated")
 O_EP, O_EQ, O_MARGIN = EDGE_OUT.start("e_p", "e_q", "margin")
-C_REASON, C_TRUNCATED, C_DONE, C_FAILED = COPY_OUT.start("reason", "truncated", "done", "failed")
+C_REASON, C_TRUNCATED, C_DONE, C_FAILED, C_PERIODS = COPY_OUT.start(*COPY_OUT.names)
 
 
 class StepOutput(NamedTuple):
@@ -88,13 +88,15 @@ class StepOutput(NamedTuple):
 
     obs: np.ndarray  # (B, N, size) after the step (after an autoreset: the new episode's)
     term_obs: np.ndarray  # (B, N, size) the last observation of an episode that ended
+    term_x: np.ndarray  # (B, N, NX) its last state (written only under autoreset)
     agent: np.ndarray  # (B, N, AGENT_OUT) reward, cost, saturated (the action was clipped)
     terms: np.ndarray  # (B, N_TERMS, N) reward terms
     u: np.ndarray  # (B, N, 6) applied force and torque [N, N m]
     edge: np.ndarray  # (B, M, EDGE_OUT) e_p [m^2], e_q [rad], worst normalized margin
     flags: np.ndarray  # (B, M, 3) task.reward.FLAG_NAMES
     copy: np.ndarray  # (B, COPY_OUT) int64: reason (task.termination.REASONS), truncated,
-    #                   done, failed (the autoreset could not draw a valid formation)
+    #                   done, failed (the autoreset could not draw a valid formation),
+    #                   periods (the episode's length at the step's end, before a reset)
 
 
 @kernel(internal=True)
@@ -190,6 +192,7 @@ def step_range(
     frozen = inputs.frozen
     for b in range(lo, hi):
         _clear(b, out)
+        out.copy[b, C_PERIODS] = batch.state.periods[b]
         if frozen[b] and batch.monitor.counts[b, Count.DIVERGED] > 0:
             fill2(out.obs[b], 0.0)  # as at its last step: the state itself is not finite
         elif frozen[b]:
@@ -204,7 +207,9 @@ def step_range(
             )
         else:
             _step(b, inputs.actions, batch, setup, task, out, w, scratch)
+            out.copy[b, C_PERIODS] = batch.state.periods[b]
             if task.autoreset and out.copy[b, C_DONE] > 0:
+                copy2(out.term_x[b], batch.state.x[b])
                 if start_copy(b, False, spec, batch, setup, w):
                     x = batch.state.x[b]
                     observe(x, 0.0, task.n_slots, task.with_position, setup, w, out.obs[b])

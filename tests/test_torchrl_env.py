@@ -1,0 +1,140 @@
+"""FormationTorchRLEnv: TorchRL's own spec checker, and the same episodes as the batched
+env it is built on (observations, rewards, ends, terminal observations, seeds)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch", reason="the torchrl extra")
+pytest.importorskip("torchrl", reason="the torchrl extra")
+
+from torchrl.envs.utils import check_env_specs  # noqa: E402
+
+import ppc_marl  # noqa: E402
+from ppc_marl.task.termination import REASONS  # noqa: E402
+
+SCN = "default"
+
+
+@pytest.mark.parametrize("scenario", ["default", "chain_n8", "star_n5"])
+def test_torchrl_check_env_specs(scenario):
+    env = ppc_marl.FormationTorchRLEnv(scenario, n_copies=3, seed=0)
+    check_env_specs(env)
+    td = env.rollout(40, break_when_any_done=False)
+    n = env.n_agents
+    assert td.batch_size == torch.Size([3, 40])
+    assert td["next", "agents", "observation"].shape[:3] == (3, 40, n)
+    assert td["next", "agents", "reward"].shape == (3, 40, n, 1)
+    assert td["next", "agents", "info", "cost"].shape == (3, 40, n, 1)
+    assert td["next", "state"].shape == (3, 40, 13 * n + 1)
+    assert torch.isfinite(td["next", "agents", "observation"]).all()
+
+
+def _paired(n_copies=4, seed=3, **kw):
+    tenv = ppc_marl.FormationTorchRLEnv(SCN, n_copies=n_copies, seed=seed, **kw)
+    venv = ppc_marl.FormationBatchEnv(SCN, n_copies=n_copies, seed=seed, **kw)
+    return tenv, venv
+
+
+def test_torchrl_env_is_the_batched_env_with_autoreset():
+    """Random actions that end many episodes: every step's next observation, reward,
+    cost and ends equal the batched env's (its terminal observation for an episode that
+    ended), and after TorchRL's reset the new episode's first observation."""
+    tenv, venv = _paired()
+    b, n = 4, tenv.n_agents
+    td = tenv.reset()
+    obs = venv.reset()
+    np.testing.assert_array_equal(td["agents", "observation"].numpy().reshape(b * n, -1), obs)
+    rng = np.random.default_rng(0)
+    ended_total = 0
+    for _ in range(60):
+        a = rng.uniform(-1, 1, (b * n, 6)).astype(np.float32)
+        td.set(("agents", "action"), torch.from_numpy(a.reshape(b, n, 6)))
+        td, td_next_root = tenv.step_and_maybe_reset(td)
+        nxt = td["next"]
+        obs, rew, dones, infos = venv.step(a)
+        done = dones.reshape(b, n)[:, 0]
+        np.testing.assert_array_equal(nxt["done"].numpy()[:, 0], done)
+        np.testing.assert_array_equal(nxt["agents", "reward"].numpy().reshape(-1), rew)
+        np.testing.assert_allclose(
+            nxt["agents", "info", "cost"].numpy().reshape(b, n), venv.last_costs, rtol=1e-6
+        )
+        term = nxt["terminated"].numpy()[:, 0]
+        np.testing.assert_array_equal(term, venv.last_terminated & done)
+        np.testing.assert_array_equal(nxt["truncated"].numpy()[:, 0], done & ~term)
+        reasons = [REASONS[c] if c else None for c in nxt["reason"].numpy()[:, 0]]
+        assert reasons == venv.last_reasons
+        expect_next = obs.copy()
+        for e, info in enumerate(infos):
+            if "terminal_observation" in info:
+                expect_next[e] = info["terminal_observation"]
+        got = nxt["agents", "observation"].numpy().reshape(b * n, -1)
+        np.testing.assert_array_equal(got, expect_next)
+        # after the reset TorchRL sent for the copies that ended: the batched env's obs
+        root = td_next_root["agents", "observation"].numpy().reshape(b * n, -1)
+        np.testing.assert_array_equal(root, obs)
+        ended_total += int(done.sum())
+        td = td_next_root
+    assert ended_total > 5  # the test saw many episode ends
+
+
+def test_torchrl_state_is_the_team_state():
+    tenv = ppc_marl.FormationTorchRLEnv(SCN, n_copies=2, seed=1)
+    td = tenv.reset()
+    x = tenv.venv.engine.state.x
+    state = td["state"].numpy()
+    np.testing.assert_allclose(state[:, :-1], x.reshape(2, -1).astype(np.float32))
+    assert (state[:, -1] == 0).all()
+    td.set(("agents", "action"), torch.zeros(2, tenv.n_agents, 6))
+    nxt = tenv.step(td)["next"]
+    period = tenv.venv.engine.setup.physics.substeps * tenv.venv.engine.setup.physics.dt
+    np.testing.assert_allclose(nxt["state"].numpy()[:, -1], period, rtol=1e-6)
+
+
+def test_torchrl_partial_reset_restarts_only_the_masked_copies():
+    tenv = ppc_marl.FormationTorchRLEnv(SCN, n_copies=3, seed=5, terminate_on=())
+    td = tenv.reset()
+    td.set(("agents", "action"), torch.zeros(3, tenv.n_agents, 6))
+    td = tenv.step(td)["next"]
+    before = td["agents", "observation"].clone()
+    mask = torch.tensor([[False], [True], [False]])
+    out = tenv.reset(td.clone().set("_reset", mask))
+    after = out["agents", "observation"]
+    assert torch.equal(after[0], before[0]) and torch.equal(after[2], before[2])
+    assert not torch.equal(after[1], before[1])
+    assert out["state"][1, -1] == 0 and out["state"][0, -1] > 0
+
+
+def test_torchrl_set_seed_gives_the_batched_env_episodes():
+    tenv = ppc_marl.FormationTorchRLEnv(SCN, n_copies=2)
+    tenv.set_seed(11)
+    td = tenv.reset()
+    venv = ppc_marl.FormationBatchEnv(SCN, n_copies=2, seed=11)
+    np.testing.assert_array_equal(
+        td["agents", "observation"].numpy().reshape(2 * tenv.n_agents, -1), venv.reset()
+    )
+
+
+def test_torchrl_bad_input_is_named():
+    tenv = ppc_marl.FormationTorchRLEnv(SCN, n_copies=2, seed=0)
+    td = tenv.reset()
+    a = torch.zeros(2, tenv.n_agents, 6)
+    a[1, 2, 0] = float("nan")
+    td.set(("agents", "action"), a)
+    with pytest.raises(ValueError, match=r"copy 1, agent_2"):
+        tenv.step(td)
+    with pytest.raises(TypeError, match="nonsense"):
+        ppc_marl.FormationTorchRLEnv(SCN, n_copies=2, nonsense=1)
+
+
+def test_import_ppc_marl_loads_no_torch():
+    code = (
+        "import sys, ppc_marl\n"
+        "print(sorted(m for m in ('torch', 'torchrl', 'tensordict') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "[]"
