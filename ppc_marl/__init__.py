@@ -28,12 +28,13 @@ from .scenario import (
     scenario_names,
 )
 from .task.observation import ObservationLayout
+from .task.termination import REASONS
 
-if "ppc_marl/Formation-v0" not in _gymnasium.registry:
+if "ppc_marl/Formation-v1" not in _gymnasium.registry:
     # max_episode_steps is the default scenario's duration / control period (500);
     # pass max_episode_steps=... to gymnasium.make for scenarios of another length
     _gymnasium.register(
-        id="ppc_marl/Formation-v0",
+        id="ppc_marl/Formation-v1",
         entry_point="ppc_marl.environments.joint:FormationJointEnv",
         max_episode_steps=500,
     )
@@ -54,6 +55,7 @@ __all__ = [
     "ObservationLayout",
     "PPCPolicy",
     "PolicyError",
+    "REASONS",
     "RandomPolicy",
     "Rollout",
     "Scenario",

@@ -134,9 +134,13 @@ def _torchrl_stepper(copies: int, which: str = "ours", terminate: bool = True):
             from torchrl.envs.libs.vmas import VmasEnv
 
             env = VmasEnv(
-                "navigation", num_envs=copies, n_agents=4, device="cpu", continuous_actions=True,
+                "navigation",
+                num_envs=copies,
+                n_agents=4,
+                device="cpu",
+                continuous_actions=True,
                 seed=0,
-            )  # fmt: skip
+            )
     except ImportError:
         return None
     torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))

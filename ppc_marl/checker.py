@@ -133,7 +133,7 @@ def check_env(
             space with its dtype and shape, finite; rewards Python ``float`` and
             terminations ``bool``.
         ``reward``
-            The ``reward_terms`` of every info sum to the reward; ``cost`` is a float.
+            The ``reward_<term>`` values of every info sum to the reward; ``cost`` is a float.
         ``locality``
             Perturbing a non-neighbour's initial state leaves an agent's first
             observation and PPC action unchanged.
@@ -261,7 +261,44 @@ def _spaces(base, a: list, seed: int) -> str:
                 _fail("spaces", f"step {k}, {agent}: non-finite reward")
             if type(term[agent]) is not bool or type(trunc[agent]) is not bool:
                 _fail("spaces", f"step {k}, {agent}: terminations/truncations must be bool")
-    return f"{len(a)} observations and {len(a) - 1} steps of rewards and flags checked"
+    _infos_fixed(a)
+    return (
+        f"{len(a)} observations and infos (fixed keys and shapes) and {len(a) - 1} steps of "
+        "rewards and flags checked"
+    )
+
+
+def _info_shapes(info) -> dict:
+    """``{key: shape}`` of one info, or a failure naming a value that is no number or array."""
+    shapes = {}
+    for key, value in info.items():
+        arr = np.asarray(value)
+        if arr.dtype.kind not in "biuf":
+            return {key: f"a {type(value).__name__} (not a number or numeric array)"}
+        shapes[key] = arr.shape
+    return shapes
+
+
+def _infos_fixed(a: list) -> None:
+    """Check that every info (reset, steps, agents) has the keys and shapes of the first.
+
+    What trainers that stack infos into tensors (TorchRL, BenchMARL) need.
+    """
+    first = None
+    for k, rec in enumerate(a):
+        for agent, info in rec[-1].items():
+            shapes = _info_shapes(info)
+            bad = [key for key, s in shapes.items() if isinstance(s, str)]
+            if bad:
+                _fail("spaces", f"step {k}, {agent}: info {bad[0]!r} is {shapes[bad[0]]}")
+            if first is None:
+                first = shapes
+            elif shapes != first:
+                diff = sorted(set(shapes.items()) ^ set(first.items()))
+                _fail(
+                    "spaces",
+                    f"step {k}, {agent}: info keys or shapes differ from the reset's: {diff}",
+                )
 
 
 def _reward(base, a: list, seed: int) -> str:
@@ -271,7 +308,7 @@ def _reward(base, a: list, seed: int) -> str:
             info = infos[agent]
             if type(info["cost"]) is not float:
                 _fail("reward", f"step {k}, {agent}: cost is {type(info['cost']).__name__}")
-            total = sum(info["reward_terms"].values())
+            total = sum(v for key, v in info.items() if key.startswith("reward_"))
             if not np.isclose(total, rew[agent], rtol=1e-12, atol=1e-12):
                 _fail("reward", f"step {k}, {agent}: terms sum to {total}, reward {rew[agent]}")
     return f"reward terms sum to the reward on {len(a) - 1} steps"

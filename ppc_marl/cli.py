@@ -164,6 +164,8 @@ def cmd_evaluate(args) -> int:
         raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
     if args.map_episodes < 0:
         raise UsageError(f"--map-episodes must be >= 0, got {args.map_episodes}")
+    if args.address and args.backend != "ray":
+        raise UsageError("--address needs --backend ray")
     policies = args.policies or None
     if policies is None:
         models, where = find_models(args.models)
@@ -195,6 +197,7 @@ def cmd_evaluate(args) -> int:
         workers=args.workers,
         plots=not args.no_plots,
         on_error=args.on_error,
+        backend=args.backend + (f":{args.address}" if args.address else ""),
     )
     print((Path(args.out) / "summary.md").read_text())
     print(f"wrote {args.out}/: {', '.join(res['files'])} ({time.perf_counter() - t0:.0f} s)")
@@ -386,6 +389,15 @@ def _add_policy_commands(sub, controllers: list) -> None:
     )
     se.add_argument("--map-episodes", type=int, default=20)
     se.add_argument("--workers", type=_positive(int), default=2)
+    se.add_argument(
+        "--backend",
+        choices=["local", "ray"],
+        default="local",
+        help="ray: every (scenario, policy) and map cell as a Ray task (the rllib extra)",
+    )
+    se.add_argument(
+        "--address", default=None, help="with --backend ray: 'auto' or 'ray://HOST:PORT'"
+    )
     se.add_argument("--no-plots", action="store_true")
     se.set_defaults(func=cmd_evaluate)
 

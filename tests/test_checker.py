@@ -63,7 +63,7 @@ class IntegerReward(FormationParallelEnv):
     def step(self, actions):
         obs, rew, term, trunc, infos = super().step(actions)
         for a, info in infos.items():  # the terms still sum to it
-            info["reward_terms"]["band"] -= rew[a] - round(rew[a])
+            info["reward_band"] -= rew[a] - round(rew[a])
         return obs, {a: round(r) for a, r in rew.items()}, term, trunc, infos
 
 
@@ -79,7 +79,7 @@ class TermsDoNotSum(FormationParallelEnv):
     def step(self, actions):
         obs, rew, term, trunc, infos = super().step(actions)
         for info in infos.values():
-            info["reward_terms"]["band"] += 0.25
+            info["reward_band"] += 0.25
         return obs, rew, term, trunc, infos
 
 
@@ -88,7 +88,7 @@ class InfiniteReward(FormationParallelEnv):
         obs, rew, term, trunc, infos = super().step(actions)
         if self.cycles >= 3:  # the terms sum to it: only the finite check sees it
             for info in infos.values():
-                info["reward_terms"]["distance"] = -np.inf
+                info["reward_distance"] = -np.inf
             rew = dict.fromkeys(rew, -np.inf)
         return obs, rew, term, trunc, infos
 

@@ -1,4 +1,4 @@
-"""The ParallelEnv (formation_v0), its AEC form and the Gymnasium joint view.
+"""The ParallelEnv (formation_v1), its AEC form and the Gymnasium joint view.
 
 Expected values come from the state (``env.engine.state.x`` through ``unpack_state``),
 the scenario's own numbers, the simulator or the dynamics run by hand, or the
@@ -23,7 +23,8 @@ from ppc_marl.environments.joint import FormationJointEnv
 from ppc_marl.environments.parallel import FormationParallelEnv
 from ppc_marl.rollout.simulator import TeamSimulator
 from ppc_marl.task.observation import SLOT_FIELDS, SLOT_SIZE
-from ppc_marl.task.reward import RewardWeights
+from ppc_marl.task.reward import RewardWeights, terms_from_info
+from ppc_marl.task.termination import reason_name
 
 # `default` (envs/default.toml): a chain 0-1-2-3, d_des = 2, radius 0.5 (d_col = 1),
 # sensing range sqrt(7) (d_con = sqrt(7)), C_col = C_con = 3 m^2, limits 100 N / 50 N m.
@@ -76,7 +77,7 @@ def chain_state(v=None):
 def test_metadata_agents_and_spaces():
     env = ppc_marl.parallel_env("default")
     md = env.metadata
-    assert md["name"] == "formation_v0"
+    assert md["name"] == "formation_v1"
     assert set(md["render_modes"]) == {"human", "rgb_array"}
     assert md["render_fps"] > 0
     assert md["is_parallelizable"] is True
@@ -243,7 +244,7 @@ def test_reward_terms_sum_to_the_reward():
     for k in range(6):
         _, rew, _, _, infos = env.step(seeded_actions(env, k, scale=1.5))
         for a in rew:
-            terms = infos[a]["reward_terms"]
+            terms = terms_from_info(infos[a])
             assert set(terms) == TERMS
             assert abs(sum(terms.values()) - rew[a]) <= 1e-12
             assert type(rew[a]) is float
@@ -261,9 +262,9 @@ def test_team_reward_is_the_team_mean():
         vals = list(r_team.values())
         assert all(v == vals[0] for v in vals)
         assert vals[0] == pytest.approx(np.mean(list(r_ind.values())), abs=1e-12)
-        for name in i_ind["agent_0"]["reward_terms"]:
-            mean = np.mean([i_ind[a]["reward_terms"][name] for a in i_ind])
-            assert i_team["agent_3"]["reward_terms"][name] == pytest.approx(mean, abs=1e-12)
+        for name in terms_from_info(i_ind["agent_0"]):
+            mean = np.mean([i_ind[a][f"reward_{name}"] for a in i_ind])
+            assert i_team["agent_3"][f"reward_{name}"] == pytest.approx(mean, abs=1e-12)
 
 
 def test_reward_weights():
@@ -276,12 +277,12 @@ def test_reward_weights():
         _, rb, _, _, ib = base.step(acts)
         _, ro, _, _, io = off.step(acts)
         for a in rb:
-            assert io[a]["reward_terms"]["distance"] == 0.0
-            assert io[a]["reward_terms"]["effort"] == 0.0
-            assert ib[a]["reward_terms"]["distance"] < 0.0  # nonzero with the default weight
+            assert io[a]["reward_distance"] == 0.0
+            assert io[a]["reward_effort"] == 0.0
+            assert ib[a]["reward_distance"] < 0.0  # nonzero with the default weight
             for name in ("orientation", "envelope", "constraint", "band"):
-                assert io[a]["reward_terms"][name] == ib[a]["reward_terms"][name]
-            terms = ib[a]["reward_terms"]
+                assert io[a][f"reward_{name}"] == ib[a][f"reward_{name}"]
+            terms = terms_from_info(ib[a])
             assert ro[a] == pytest.approx(rb[a] - terms["distance"] - terms["effort"], abs=1e-12)
     with pytest.raises(TypeError, match="speed"):
         ppc_marl.parallel_env("default", reward_weights={"speed": 1.0})
@@ -303,10 +304,10 @@ def test_distance_and_effort_terms_by_hand():
         for i, a in enumerate(env.possible_agents):
             mine = [kk for kk in range(len(edges)) if i in edges[kk]]
             want = -w_d * np.mean([abs(e_p[kk]) / scn.rho_p_inf[kk] for kk in mine])
-            assert infos[a]["reward_terms"]["distance"] == pytest.approx(want, rel=1e-9)
+            assert infos[a]["reward_distance"] == pytest.approx(want, rel=1e-9)
             clipped = np.clip(acts[a].astype(float), -1, 1)
             want_e = -w_e * np.mean(clipped**2)
-            assert infos[a]["reward_terms"]["effort"] == pytest.approx(want_e, rel=1e-6)
+            assert infos[a]["reward_effort"] == pytest.approx(want_e, rel=1e-6)
 
 
 # ---------------------------------------------------------------------------- costs, ends
@@ -329,11 +330,11 @@ def test_collision_terminates_everyone_and_costs_the_edge():
     steps, (obs, rew, term, trunc, infos) = run_until_done(env, 20)
     assert steps == 5
     assert all(term.values()) and not any(trunc.values())
-    assert {i["termination_reason"] for i in infos.values()} == {"collision"}
+    assert {reason_name(i["termination_code"]) for i in infos.values()} == {"collision"}
     assert infos["agent_0"]["cost"] >= 1 and infos["agent_1"]["cost"] >= 1
     assert infos["agent_2"]["cost"] == 0 and infos["agent_3"]["cost"] == 0
-    assert infos["agent_0"]["reward_terms"]["constraint"] < 0
-    assert infos["agent_3"]["reward_terms"]["constraint"] == 0
+    assert infos["agent_0"]["reward_constraint"] < 0
+    assert infos["agent_3"]["reward_constraint"] == 0
     assert env.agents == []
     with pytest.raises(RuntimeError, match="reset"):
         env.step({})
@@ -352,7 +353,7 @@ def test_connectivity_loss_terminates():
     steps, (_, _, term, _, infos) = run_until_done(env, 20)
     assert steps == 6
     assert all(term.values())
-    assert {i["termination_reason"] for i in infos.values()} == {"connectivity"}
+    assert {reason_name(i["termination_code"]) for i in infos.values()} == {"connectivity"}
     assert infos["agent_0"]["cost"] >= 1 and infos["agent_1"]["cost"] >= 1
     assert infos["agent_2"]["cost"] == 0 and infos["agent_3"]["cost"] == 0
     with pytest.raises(RuntimeError, match="reset"):
@@ -367,7 +368,7 @@ def test_terminate_on_empty_lets_the_episode_continue():
     for _ in range(8):
         _, _, term, trunc, infos = env.step(zeros(env))
         assert not any(term.values()) and not any(trunc.values())
-        assert all(i["termination_reason"] is None for i in infos.values())
+        assert all(reason_name(i["termination_code"]) is None for i in infos.values())
         costs.append(infos["agent_0"]["cost"])
     assert env.agents == env.possible_agents
     assert max(costs) >= 1  # the collision is still counted
@@ -379,7 +380,7 @@ def test_terminate_on_envelope():
     env.reset(seed=0, options={"initial_state": st})
     steps, (_, _, term, _, infos) = run_until_done(env, 20)
     assert steps <= 5 and all(term.values())
-    assert infos["agent_0"]["termination_reason"] == "envelope"
+    assert reason_name(infos["agent_0"]["termination_code"]) == "envelope"
     assert infos["agent_0"]["envelope_violated"] and not infos["agent_3"]["envelope_violated"]
     with pytest.raises(ValueError, match="terminate_on"):
         ppc_marl.parallel_env("default", terminate_on=("boredom",))
@@ -417,7 +418,7 @@ def collision_rewards():
     st = chain_state(v=[[6.0, 0, 0], [-6.0, 0, 0], [-6.0, 0, 0], [-6.0, 0, 0]])
     env.reset(seed=0, options={"initial_state": st})
     _, (_, rew, _, _, infos) = run_until_done(env, 20)
-    assert infos["agent_0"]["termination_reason"] == "collision"
+    assert reason_name(infos["agent_0"]["termination_code"]) == "collision"
     return rew
 
 
@@ -433,7 +434,7 @@ def check_diverged_step(env, out):
     assert set(obs) == set(rew) == set(infos) == set(agents)
     assert all(term.values()) and not any(trunc.values())
     assert all(type(t) is bool for t in (*term.values(), *trunc.values()))
-    assert {i["termination_reason"] for i in infos.values()} == {"diverged"}
+    assert {reason_name(i["termination_code"]) for i in infos.values()} == {"diverged"}
     assert env.agents == [] and env.diverged
     bound = collision_rewards()
     for i, a in enumerate(agents):
@@ -445,7 +446,7 @@ def check_diverged_step(env, out):
         # every edge of the agent counts as left, collided and disconnected
         assert info["cost"] >= 1 and info["cost"] == 3 * deg, a
         assert info["envelope_violated"] is True
-        terms = info["reward_terms"]
+        terms = terms_from_info(info)
         assert terms["envelope"] == -w.envelope * deg
         assert terms["constraint"] == -w.constraint * deg
         assert terms["band"] == 0.0
@@ -488,7 +489,7 @@ def test_tiny_inertia_never_raises(seed):
         obs, rew, term, trunc, infos = env.step(zeros(env))
         assert all(np.isfinite(o).all() for o in obs.values())
         assert all(np.isfinite(r) for r in rew.values())
-        reason = infos["agent_0"]["termination_reason"]
+        reason = reason_name(infos["agent_0"]["termination_code"])
         if any(term.values()):
             assert reason == "diverged"
             check_diverged_step(env, (obs, rew, term, trunc, infos))
@@ -973,10 +974,10 @@ def test_aec_rejected_action_mid_cycle_raises_and_the_cycle_continues():
 def test_gymnasium_registration_and_env_checker():
     from gymnasium.utils.env_checker import check_env
 
-    assert gymnasium.spec("ppc_marl/Formation-v0").max_episode_steps == 500
+    assert gymnasium.spec("ppc_marl/Formation-v1").max_episode_steps == 500
     scn = ppc_marl.load_scenario("default")
     assert round(scn.duration / scn.control_period) == 500
-    env = gymnasium.make("ppc_marl/Formation-v0")
+    env = gymnasium.make("ppc_marl/Formation-v1")
     assert isinstance(env.unwrapped, FormationJointEnv)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -1021,7 +1022,7 @@ def test_joint_view_matches_the_parallel_env():
 
 
 def test_gymnasium_make_truncates_at_max_episode_steps():
-    env = gymnasium.make("ppc_marl/Formation-v0", max_cycles=10_000)
+    env = gymnasium.make("ppc_marl/Formation-v1", max_cycles=10_000)
     policy = ppc_marl.PPCPolicy(env)
     obs, _ = env.reset(seed=0)
     steps, trunc = 0, False

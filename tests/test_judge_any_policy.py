@@ -25,6 +25,7 @@ from ppc_marl.cli import main as cli_main
 from ppc_marl.core.records import X_P
 from ppc_marl.environments.batch import FormationBatchEnv
 from ppc_marl.evaluation import COLUMNS, resolve_policy
+from ppc_marl.task.termination import reason_name
 
 SCN = ppc_marl.load_scenario("default")
 N = SCN.n_agents
@@ -185,7 +186,7 @@ def _by_hand(seed: int, policy=_ram, cycles=CYCLES) -> dict:
         margins.append(float(info["margin_p"][k]))
         if first_exit is None and info["envelope_violated"]:
             first_exit = step
-        reason = info["termination_reason"]
+        reason = reason_name(info["termination_code"])
     return {
         "steps": step,
         "reason": reason,
@@ -760,7 +761,7 @@ def test_cli_render_draws_the_episode_and_prints_its_violations(tmp_path, capsys
     while env.agents and steps < 80:
         obs, _, _, _, infos = env.step({a: np.zeros(6, np.float32) for a in env.agents})
         steps += 1
-        reason = infos["agent_0"]["termination_reason"]
+        reason = reason_name(infos["agent_0"]["termination_code"])
     ended = not env.agents
     frames = 1 + len({s for s in range(1, steps + 1) if s % 5 == 0} | ({steps} if ended else set()))
     with Image.open(gif) as im:

@@ -20,6 +20,7 @@ from ppc_marl.policies import policy_for
 from ppc_marl.scenario.packing import pack_setup
 from ppc_marl.sim.closed_loop import team_eval
 from ppc_marl.sim.work import new_work
+from ppc_marl.task.termination import reason_name
 
 LIMITS = np.array([100.0, 100.0, 100.0, 50.0, 50.0, 50.0])  # default's force/torque_max
 
@@ -174,7 +175,12 @@ def run_ppc_episode(name, seed):
     while env.agents:
         obs, _, term, trunc, infos = env.step(policy.act(obs))
         steps += 1
-        assert not any(term.values()), (name, seed, steps, infos["agent_0"]["termination_reason"])
+        assert not any(term.values()), (
+            name,
+            seed,
+            steps,
+            reason_name(infos["agent_0"]["termination_code"]),
+        )
         for a, info in infos.items():
             assert not info["envelope_violated"], (name, seed, steps, a)
             assert info["cost"] == 0.0, (name, seed, steps, a)

@@ -138,3 +138,40 @@ def test_import_ppc_marl_loads_no_torch():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip().splitlines()[-1] == "[]"
+
+
+# ---------------------------------------------------------------------------- PettingZoo route
+@pytest.mark.parametrize("scenario", ppc_marl.scenario_names())
+def test_pettingzoo_wrapper_takes_the_env_without_glue(scenario):
+    from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+
+    env = PettingZooWrapper(ppc_marl.parallel_env(scenario), use_mask=False)
+    check_env_specs(env)
+    td = env.rollout(5)
+    assert td["next", "agent", "info", "cost"].shape[:2] == (5, env.group_map["agent"].__len__())
+
+
+# ---------------------------------------------------------------------------- BenchMARL
+@pytest.mark.parametrize("algorithm", ["mappo", "ippo"])
+def test_benchmarl_trains_and_logs_the_cost(tmp_path, algorithm):
+    pytest.importorskip("benchmarl", reason="the torchrl extra")
+    from ppc_marl.rl.benchmarl_run import main
+
+    out = tmp_path / algorithm
+    argv = ["--max-frames", "600", "--frames-per-batch", "300", "--envs-per-worker", "3"]
+    assert main([*argv, "--algorithm", algorithm, "--out", str(out)]) == 0
+    costs = list(out.rglob("collection_agents_info_cost.csv"))
+    assert len(costs) == 1
+    rows = costs[0].read_text().strip().splitlines()
+    assert len(rows) == 2  # one value per iteration
+    assert all(float(r.split(",")[-1]) >= 0 for r in rows)
+    assert list(out.rglob("checkpoint_600.pt"))
+
+
+def test_benchmarl_script_rejects_bad_arguments(tmp_path, capsys):
+    pytest.importorskip("benchmarl", reason="the torchrl extra")
+    from ppc_marl.rl.benchmarl_run import main
+
+    with pytest.raises(SystemExit):
+        main(["--max-frames", "10", "--frames-per-batch", "300", "--out", str(tmp_path)])
+    assert "--max-frames (10) must be at least --frames-per-batch (300)" in capsys.readouterr().err

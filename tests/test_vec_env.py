@@ -22,7 +22,7 @@ from stable_baselines3.common.vec_env import VecCheckNan, VecEnv, VecMonitor
 
 import ppc_marl
 from ppc_marl.rl.vec_env import SharedPolicyVecEnv
-from ppc_marl.task.termination import REASONS
+from ppc_marl.task.termination import REASONS, reason_name
 
 SCN = "default"
 N = 4  # agents in `default` (a chain 0-1-2-3)
@@ -189,12 +189,14 @@ def test_random_episodes_and_autoresets_equal_the_parallel_envs(terminate_on):
             np.testing.assert_array_equal(venv.last_costs[b], [info[ag]["cost"] for ag in agents])
             want_sat = [info[ag]["saturated"] for ag in agents]
             np.testing.assert_array_equal(venv.last_saturated[b], want_sat)
-            assert venv.last_reasons[b] == info["agent_0"]["termination_reason"], msg
+            assert venv.last_reasons[b] == reason_name(info["agent_0"]["termination_code"]), msg
             if ended:
                 ends += 1
                 term = np.stack([infos[b * N + i]["terminal_observation"] for i in range(N)])
                 np.testing.assert_array_equal(term, stack(o, agents), err_msg=msg)
-                assert infos[b * N]["termination_reason"] == info["agent_0"]["termination_reason"]
+                assert infos[b * N]["termination_reason"] == reason_name(
+                    info["agent_0"]["termination_code"]
+                )
                 o, _ = env.reset()
             np.testing.assert_array_equal(obs[rows(b)], stack(o, agents), err_msg=msg)
             sobs[b] = o
@@ -294,7 +296,7 @@ def test_autoreset_of_one_finished_copy():
             break
     assert end is not None and any(te.values()), "the reference copy did not terminate"
     assert end < steps
-    reason = info["agent_0"]["termination_reason"]
+    reason = reason_name(info["agent_0"]["termination_code"])
     for k in range(1, end):
         assert not run[k][2].any(), f"step {k}: nothing should be done yet"
     obs, _, dones, infos, _ = run[end]
@@ -597,7 +599,9 @@ def test_a_diverged_copy_ends_alone_as_a_failure(autoreset):
             np.testing.assert_array_equal(obs[rows(torn)], stack(o, agents), err_msg=msg)
         elif k == k_div:
             o, r, te, _, info = env.step({ag: bad[torn * N + i] for i, ag in enumerate(agents)})
-            assert info["agent_0"]["termination_reason"] == "diverged" and all(te.values())
+            assert reason_name(info["agent_0"]["termination_code"]) == "diverged" and all(
+                te.values()
+            )
             assert dones[rows(torn)].all()
             assert venv.last_reasons[torn] == "diverged"
             assert venv.last_reason_codes[torn] == REASONS.index("diverged")

@@ -59,9 +59,11 @@ __all__ = ["FormationBatchEnv", "validated_actions"]
 
 
 def validated_actions(actions, n_copies: int, n_agents: int) -> np.ndarray:
-    """``actions`` as a contiguous float64 array (n_copies * n_agents, 6), or a
-    ``ValueError`` naming the shape, the dtype or the first entry (copy, agent) with a
-    non-finite action."""
+    """Return ``actions`` as a contiguous float64 array (n_copies * n_agents, 6).
+
+    Raises a ``ValueError`` naming the shape, the dtype or the first entry (copy, agent)
+    with a non-finite action.
+    """
     a = np.asarray(actions)
     num = n_copies * n_agents
     if a.shape != (num, 6):

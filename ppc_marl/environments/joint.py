@@ -1,4 +1,4 @@
-"""The centralized Gymnasium view of the formation task (``ppc_marl/Formation-v0``)."""
+"""The centralized Gymnasium view of the formation task (``ppc_marl/Formation-v1``)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,9 @@ __all__ = ["FormationJointEnv"]
 
 
 class FormationJointEnv(gymnasium.Env):
-    """Centralized Gymnasium view of the formation task (``ppc_marl/Formation-v0``).
+    """Centralized Gymnasium view of the formation task (``ppc_marl/Formation-v1``).
+
+    ``Formation-v1`` has the ParallelEnv's ``formation_v1`` infos (``v0``: its ``v0`` ones).
 
     Joint observation ``(N * size,)`` (agent-major concatenation of the local
     observations) to joint action ``(N * 6,)``; reward: the team mean of the agents'
@@ -82,8 +84,9 @@ class FormationJointEnv(gymnasium.Env):
         terminated, truncated : bool
             The team's (all agents finish together).
         info : dict
-            ``cost`` (float, the team's total), ``agents`` (every agent's info) and, when
-            the episode terminated, ``termination_reason``.
+            ``cost`` (float, the team's total), ``termination_code`` (int, 0 while the
+            episode goes on; names in ``ppc_marl.REASONS``) and ``agents`` (every agent's
+            info).
 
         Raises
         ------
@@ -98,10 +101,11 @@ class FormationJointEnv(gymnasium.Env):
         acts = {name: a[6 * i : 6 * i + 6] for i, name in enumerate(self.par_env.agents)}
         obs, rew, term, trunc, infos = self.par_env.step(acts)
         reward = float(np.mean(list(rew.values())))
-        info = {"cost": float(sum(i["cost"] for i in infos.values())), "agents": infos}
-        reasons = {i["termination_reason"] for i in infos.values()} - {None}
-        if reasons:
-            info["termination_reason"] = reasons.pop()
+        info = {
+            "cost": float(sum(i["cost"] for i in infos.values())),
+            "termination_code": max(i["termination_code"] for i in infos.values()),
+            "agents": infos,
+        }
         return self._joint(obs), reward, bool(any(term.values())), bool(any(trunc.values())), info
 
     def render(self):

@@ -24,7 +24,6 @@ from ..scenario import InitialState, Scenario
 from ..task.actions import ActionBox
 from ..task.observation import ObservationLayout
 from ..task.reward import TERM_NAMES
-from ..task.termination import REASONS
 from .engine import StepEngine
 from .options import parse_env_args, validate_seed
 from .step import A_COST, A_REWARD, A_SATURATED, C_DONE, C_REASON, C_TRUNCATED
@@ -33,7 +32,7 @@ __all__ = ["FormationParallelEnv", "parallel_env", "env", "raw_env", "to_aec"]
 
 
 class FormationParallelEnv(ParallelEnv):
-    """Formation of N disturbed rigid bodies: a PettingZoo ``ParallelEnv`` (``formation_v0``).
+    """Formation of N disturbed rigid bodies: a PettingZoo ``ParallelEnv`` (``formation_v1``).
 
     Each agent is a 6-DOF rigid body (unknown mass and inertia, gravity, disturbances)
     that must hold desired distances and relative orientations to its initial
@@ -54,7 +53,7 @@ class FormationParallelEnv(ParallelEnv):
     the scenario's ``force_max`` / ``torque_max``; clipped, ``infos[a]["saturated"]``
     flags it. Components whose limit is infinite are unscaled and unbounded [N, N m].
 
-    **Reward** (per agent, terms in ``infos[a]["reward_terms"]``, summing to it; see
+    **Reward** (per agent, terms in ``infos[a]["reward_<term>"]``, summing to it; see
     :mod:`ppc_marl.task.reward`):
 
     ===============  =================================================================
@@ -77,7 +76,8 @@ class FormationParallelEnv(ParallelEnv):
 
     **Termination**: all agents, at the first collision or connectivity loss on any edge
     or an attitude within ``singularity_margin`` of ``|theta| = pi/2``
-    (``terminate_on``; ``"envelope"`` can be added); ``infos[a]["termination_reason"]``.
+    (``terminate_on``; ``"envelope"`` can be added); ``infos[a]["termination_code"]``
+    (0 while the episode goes on; names in ``ppc_marl.REASONS``).
     A non-finite or degenerate state always terminates (``"diverged"``) as a failure:
     every edge of every agent counts as left, collided and disconnected (cost >= 1,
     reward no better than a collision's), and the observation returned is zeros.
@@ -105,11 +105,21 @@ class FormationParallelEnv(ParallelEnv):
     continues the stream. ``reset(options={"initial_state": {"p": ..., "q": ...,
     "v": ..., "omega": ...}})`` overrides (validated) parts of the drawn state.
 
-    **Version history**: ``formation_v0``: first release.
+    **Infos** (every agent, the same keys and shapes at reset and at every step, numbers
+    and fixed-shape arrays only, so that any trainer can stack them; S = ``layout.n_slots``):
+    ``reward_<term>`` for each reward term, ``cost``, ``xi_p`` (S,), ``xi_q`` (S, 3),
+    ``margin_p`` and ``margin_q`` (S,) (the step's smallest normalized margins of the
+    slot's edge), ``slot_mask`` (S,) bool (padding slots are zeros), ``saturated``,
+    ``envelope_violated``, ``termination_code`` (int) and ``t`` [s].
+
+    **Version history**: ``formation_v0``: first release. ``formation_v1``: the infos
+    above (flat reward terms, a numeric termination code, per-slot arrays padded to the
+    observation's slots, the same keys at reset); observations, rewards and episodes
+    are unchanged.
     """
 
     metadata = {
-        "name": "formation_v0",
+        "name": "formation_v1",
         "render_modes": ["human", "rgb_array"],
         "render_fps": 25,
         "is_parallelizable": True,
@@ -175,6 +185,10 @@ class FormationParallelEnv(ParallelEnv):
         base = agent_of_row * size + slot_of_row * SLOT_SIZE
         self._xi_p_flat = base + xi_p0
         self._xi_q_flat = (base + xi_q0)[:, None] + np.arange(3)
+        # the infos' per-slot arrays have the observation's n_slots, padded with zeros
+        slots = np.arange(self.layout.n_slots)
+        self._slot_mask = slots[None, :] < np.diff(ptr)[:, None]  # (N, n_slots)
+        self._slot_rows = np.where(self._slot_mask, ptr[:-1, None] + slots[None, :], 0)
         if self.render_mode == "human":
             self._make_renderer()
 
@@ -242,7 +256,8 @@ class FormationParallelEnv(ParallelEnv):
         observations : dict of str to ndarray
             Each agent's first observation, shape ``(layout.size,)``, dtype ``obs_dtype``.
         infos : dict of str to dict
-            ``{"t": 0.0}`` for each agent.
+            Each agent's info, with the keys of :meth:`step` (zero reward terms and cost,
+            the initial errors and margins, ``termination_code`` 0).
 
         Raises
         ------
@@ -273,9 +288,20 @@ class FormationParallelEnv(ParallelEnv):
         self.episode_min_margin = np.ones(self.scenario.n_edges)
         self._last_margins = np.ones(self.scenario.n_edges)
         self._obs_arr = obs[0]
-        return {a: obs[0, self._index[a]] for a in self.agents}, {
-            a: {"t": 0.0} for a in self.agents
-        }
+        n = self.scenario.n_agents
+        win = eng.monitor.edge[0]  # the start's bookkeeping: the margins at t = 0
+        infos = self._infos(
+            obs[0],
+            win[:, ME_WIN_MP],
+            win[:, ME_WIN_MQ],
+            np.zeros((n, len(TERM_NAMES))),
+            np.zeros(n),
+            np.zeros(n, bool),
+            np.zeros(self.scenario.n_edges, bool),
+            0,
+            0.0,
+        )
+        return {a: obs[0, self._index[a]] for a in self.agents}, infos
 
     def _initial_from_options(self, options, stream) -> np.ndarray | None:
         """The (N, 12) initial state an ``initial_state`` option asks for, validated.
@@ -382,13 +408,15 @@ class FormationParallelEnv(ParallelEnv):
         truncations : dict of str to bool
             The same for every agent: whether ``max_cycles`` steps were reached.
         infos : dict of str to dict
-            Per agent: ``reward_terms`` (term name -> float), ``cost`` (float),
-            ``xi_p`` (deg_i,) and ``xi_q`` (deg_i, 3), the normalized errors of the
-            agent's neighbour slots, ``margin_p`` and ``margin_q`` (deg_i,), their smallest
-            normalized margins over the step's physics steps (1 at zero error, <= 0
-            outside the envelope), ``saturated`` (the action was clipped),
-            ``envelope_violated`` (one of the agent's edges left its envelope during the
-            step), ``termination_reason`` (a reason or None) and ``t`` [s].
+            Per agent: ``reward_<term>`` (float, one per reward term), ``cost`` (float),
+            ``xi_p`` (S,) and ``xi_q`` (S, 3), the normalized errors of the agent's
+            neighbour slots (S = ``layout.n_slots``, padding slots zero), ``margin_p`` and
+            ``margin_q`` (S,), their smallest normalized margins over the step's physics
+            steps (1 at zero error, <= 0 outside the envelope), ``slot_mask`` (S,) bool,
+            ``saturated`` (the action was clipped), ``envelope_violated`` (one of the
+            agent's edges left its envelope during the step), ``termination_code`` (int:
+            0, or the index of the reason in ``ppc_marl.REASONS``) and
+            ``t`` [s].
 
         Raises
         ------
@@ -418,34 +446,23 @@ class FormationParallelEnv(ParallelEnv):
         truncated = bool(out.copy[0, C_TRUNCATED])
         agent_out = out.agent[0]
         rewards_l = agent_out[:, A_REWARD].tolist()
-        costs_l = agent_out[:, A_COST].tolist()
-        sat_l = (agent_out[:, A_SATURATED] > 0).tolist()
-        terms = out.terms[0].T.tolist()
-        left = out.flags[0, :, 0] > 0
-        left_rows = left[self._slot_edges]
-        flat = obs_arr.reshape(-1)
-        xi_p, xi_q = flat[self._xi_p_flat], flat[self._xi_q_flat]
-        mp_rows, mq_rows = mp[self._slot_edges], mq[self._slot_edges]
-        reason = None if code == 0 else REASONS[code]
-        t_now = float(eng.t[0])
+        every = self._infos(
+            obs_arr,
+            mp,
+            mq,
+            out.terms[0].T,
+            agent_out[:, A_COST],
+            agent_out[:, A_SATURATED] > 0,
+            out.flags[0, :, 0] > 0,
+            code,
+            float(eng.t[0]),
+        )
         obs, rewards, infos = {}, {}, {}
         for a in live:
             i = self._index[a]
-            lo, hi = self._rows[i]
             obs[a] = obs_arr[i]
             rewards[a] = rewards_l[i]
-            infos[a] = {
-                "reward_terms": dict(zip(TERM_NAMES, terms[i], strict=True)),
-                "cost": costs_l[i],
-                "xi_p": xi_p[lo:hi],
-                "xi_q": xi_q[lo:hi],
-                "margin_p": mp_rows[lo:hi],
-                "margin_q": mq_rows[lo:hi],
-                "saturated": sat_l[i],
-                "envelope_violated": bool(left_rows[lo:hi].any()),
-                "termination_reason": reason,
-                "t": t_now,
-            }
+            infos[a] = every[a]
         terminations = dict.fromkeys(live, terminated)
         truncations = dict.fromkeys(live, truncated)
         if bool(out.copy[0, C_DONE]):
@@ -453,6 +470,41 @@ class FormationParallelEnv(ParallelEnv):
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terminations, truncations, infos
+
+    def _infos(self, obs_arr, mp, mq, terms, costs, saturated, left, code, t) -> dict:
+        """Every agent's info (the same keys and shapes at reset and at every step).
+
+        ``obs_arr`` (N, size), ``mp``, ``mq`` (M,) the step's smallest margins, ``terms``
+        (N, N_TERMS), ``costs`` (N,), ``saturated`` (N,) bool, ``left`` (M,) bool: the
+        edges whose envelope was left, ``code`` the termination code, ``t`` [s].
+        """
+        flat = obs_arr.reshape(-1)
+        rows, mask = self._slot_rows, self._slot_mask
+        xi_p = np.where(mask, flat[self._xi_p_flat][rows], 0.0)
+        xi_q = np.where(mask[..., None], flat[self._xi_q_flat][rows], 0.0)
+        edges = self._slot_edges[rows]
+        m_p = np.where(mask, np.asarray(mp)[edges], 0.0)
+        m_q = np.where(mask, np.asarray(mq)[edges], 0.0)
+        violated = (np.asarray(left)[edges] & mask).any(axis=1).tolist()
+        terms_l, costs_l = np.asarray(terms).tolist(), np.asarray(costs).tolist()
+        sat_l = np.asarray(saturated).tolist()
+        infos = {}
+        for a, i in self._index.items():
+            info = {f"reward_{name}": terms_l[i][j] for j, name in enumerate(TERM_NAMES)}
+            info.update(
+                cost=costs_l[i],
+                xi_p=xi_p[i],
+                xi_q=xi_q[i],
+                margin_p=m_p[i],
+                margin_q=m_q[i],
+                slot_mask=mask[i],
+                saturated=sat_l[i],
+                envelope_violated=violated[i],
+                termination_code=int(code),
+                t=t,
+            )
+            infos[a] = info
+        return infos
 
     @property
     def diverged(self) -> bool:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -47,17 +48,27 @@ def _map_cell(args):
 
 
 def guarantee_map(
-    policies, scenario: str, periods, scales, seeds, workers: int = 2, progress=None
+    policies,
+    scenario: str,
+    periods,
+    scales,
+    seeds,
+    workers: int = 2,
+    progress=None,
+    backend: str = "local",
 ) -> list[dict]:
     """Violation rate (fraction of episodes leaving an envelope) over a grid of control
-    periods [s] and disturbance scales, per policy; cells spread over ``workers`` processes.
+    periods [s] and disturbance scales, per policy; cells spread over ``workers`` processes
+    (``backend="local"``) or over Ray tasks (``"ray"``, Ray initialized by the caller).
     """
     seeds = list(seeds)
     if seeds != list(range(seeds[0], seeds[0] + len(seeds))):
         raise ValueError("guarantee_map: seeds must be consecutive")
     cells = [(p, scenario, t, s, seeds) for p in policies for t in periods for s in scales]
     out = []
-    if workers > 1:
+    if backend == "ray":
+        out = _ray_map(_map_cell, [(c,) for c in cells], progress)
+    elif workers > 1:
         import multiprocessing as mp
 
         ctx = mp.get_context("spawn")
@@ -80,6 +91,34 @@ def guarantee_map(
         }
         for p, t, s, v in out
     ]
+
+
+def _ray_map(fn, arg_tuples: list, progress=None) -> list:
+    """``[fn(*args) for args in arg_tuples]`` as Ray tasks (one CPU each), in order."""
+    import ray
+
+    task = ray.remote(num_cpus=1)(_in_ray_worker(fn))
+    refs = [task.remote(*args) for args in arg_tuples]
+    pending = list(refs)
+    while pending:
+        done, pending = ray.wait(pending, num_returns=1)
+        if progress:
+            progress.update(len(done))
+    return ray.get(refs)
+
+
+def _in_ray_worker(fn):
+    def run(*args):
+        _torch_threads_one()
+        return fn(*args)
+
+    run.__name__ = fn.__name__
+    return run
+
+
+def _evaluate_spec(spec, scn_name: str, episodes: int, seed: int, on_error: str):
+    """One policy on one scenario in a Ray task, exactly as :func:`run_evaluation` does."""
+    return evaluate(spec, scn_name, episodes, seed, trace=True, on_error=on_error)
 
 
 def _torch_threads_one() -> None:
@@ -125,6 +164,24 @@ OUTPUT_FILES = (
 )
 
 
+@dataclass(frozen=True)
+class _Settings:
+    """One evaluation's settings (:func:`run_evaluation`'s arguments)."""
+
+    out: Path
+    scenarios: tuple
+    policies: list | None
+    episodes: int
+    seed: int
+    periods: tuple
+    scales: tuple
+    map_episodes: int
+    workers: int
+    plots: bool
+    on_error: str
+    backend: str
+
+
 def run_evaluation(
     out: str | Path = "results/evaluate",
     scenarios=("default",),
@@ -135,13 +192,48 @@ def run_evaluation(
     scales=(0.0, 1.0, 2.0, 4.0),
     map_episodes: int = 20,
     workers: int = 2,
-    models_root="baselines/models",
     plots: bool = True,
     on_error: str = "raise",
+    backend: str = "local",
 ) -> dict:
-    """The full evaluation: tables, CSV, JSON, plots and the guarantee map under ``out``."""
+    """The full evaluation: tables, CSV, JSON, plots and the guarantee map under ``out``.
+
+    ``policies=None`` judges PPC, the gradient law, zero force and the shipped models
+    (``baselines/models``). ``backend``: ``"local"`` (map cells over ``workers``
+    processes) or ``"ray"`` / ``"ray:ADDRESS"`` (``ADDRESS`` ``auto`` or
+    ``ray://HOST:PORT``; default a local Ray): each (scenario, policy) and each map cell is
+    a Ray task. The files written are the same for either backend and the same seeds.
+    """
+    kind, _, address = str(backend).partition(":")
+    if kind not in ("local", "ray") or (kind == "local" and address):
+        raise ValueError(f"backend must be 'local', 'ray' or 'ray:ADDRESS', got {backend!r}")
+    settings = _Settings(
+        Path(out), tuple(scenarios), policies, episodes, seed, tuple(periods), tuple(scales),
+        map_episodes, workers, plots, on_error, kind,
+    )  # fmt: skip
+    if kind == "local":
+        return _evaluate_all(settings)
+    import ray
+
+    ray.init(address=address or None, ignore_reinit_error=True, include_dashboard=False)
+    try:
+        return _evaluate_all(settings)
+    finally:
+        ray.shutdown()
+
+
+def _evaluate_all(st: _Settings) -> dict:
     from tqdm import tqdm
 
+    out, scenarios, policies, episodes, seed = (
+        st.out,
+        st.scenarios,
+        st.policies,
+        st.episodes,
+        st.seed,
+    )
+    periods, scales, map_episodes, workers = st.periods, st.scales, st.map_episodes, st.workers
+    plots, on_error, backend = st.plots, st.on_error, st.backend
     out = Path(out)
     if isinstance(episodes, bool) or int(episodes) < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes!r}")
@@ -152,7 +244,7 @@ def run_evaluation(
     for stale in out.glob("satisfaction_*.png"):
         stale.unlink()
     if policies is None:
-        policies = ["ppc", "gradient", "zero", *find_models(models_root)[0]]
+        policies = ["ppc", "gradient", "zero", *find_models()[0]]
     seeds = list(range(seed, seed + episodes))
     # every policy resolved (and refused) before anything runs
     judged = {}
@@ -160,12 +252,17 @@ def run_evaluation(
         probe = FormationBatchEnv(load_scenario(scn_name), n_copies=1, autoreset=False)
         judged[scn_name] = [resolve_policy(spec, probe) for spec in policies]
     reports: list[EvaluationReport] = []
-    records = {}
-    for scn_name in scenarios:
-        for pol in tqdm(judged[scn_name], desc=f"evaluate {scn_name}", unit="policy"):
-            rep = evaluate(pol, scn_name, episodes, seed, trace=True, on_error=on_error)
-            reports.append(rep)
-            records[(scn_name, rep.policy)] = rep.trace
+    if backend == "ray":
+        jobs = [(spec, s, episodes, seed, on_error) for s in scenarios for spec in policies]
+        with tqdm(total=len(jobs), desc="evaluate (ray)", unit="policy") as bar:
+            reports = _ray_map(_evaluate_spec, jobs, bar)
+    else:
+        for scn_name in scenarios:
+            for pol in tqdm(judged[scn_name], desc=f"evaluate {scn_name}", unit="policy"):
+                reports.append(
+                    evaluate(pol, scn_name, episodes, seed, trace=True, on_error=on_error)
+                )
+    records = {(rep.scenario, rep.policy): rep.trace for rep in reports}
     rows = [r for rep in reports for r in rep.episodes]
     violations = [
         {"policy": rep.policy, "scenario": rep.scenario, **v}
@@ -182,7 +279,9 @@ def run_evaluation(
         total = len(mapped) * len(periods) * len(scales)
         with tqdm(total=total, desc="guarantee map", unit="cell") as bar:
             map_seeds = range(10_000, 10_000 + map_episodes)
-            map_rows = guarantee_map(mapped, scenarios[0], periods, scales, map_seeds, workers, bar)
+            map_rows = guarantee_map(
+                mapped, scenarios[0], periods, scales, map_seeds, workers, bar, backend
+            )
         _write_rows(out / "guarantee_map.csv", map_rows)
     result = {
         "episodes_per_policy": episodes,

@@ -13,7 +13,8 @@
   copy), an SB3 model among them; ppc_marl's own policies are used this way;
 * an object with ``act(obs_dict)`` (dict form);
 * a path to an SB3 ``.zip`` or to a run folder holding ``model.zip`` (and ``config.yaml``,
-  as ``ppc-marl train`` writes: ``algo`` ``ppo``, ``residual_ppo`` or ``sac``);
+  as ``ppc-marl train`` writes: ``algo`` ``ppo``, ``residual_ppo`` or ``sac``), or to an
+  RLlib checkpoint folder (``baselines/rllib_ppo.py``; the ``rllib`` extra);
 * ``"module:function"`` or ``"path/to/file.py:function"``: the function (or class) is
   called with the scenario, with an env of it if its one parameter is named ``env`` (so
   ``ppc_marl.policies:PPCPolicy`` works), or with nothing if it takes no argument, and
@@ -188,6 +189,8 @@ def _from_spec(spec: str, env, name: str | None) -> JudgedPolicy:
         act = pol.predict
         return JudgedPolicy(name or spec, "analytic", lambda o: act(o)[0], spec=spec)
     path = Path(spec)
+    if path.is_dir() and _rllib_checkpoint(path):
+        return _from_rllib(path, env, name, spec)
     if path.suffix == ".zip" or path.is_dir():
         return _from_model_file(path, env, name, spec)
     if ":" in spec:
@@ -198,6 +201,30 @@ def _from_spec(spec: str, env, name: str | None) -> JudgedPolicy:
         f"policy {spec!r}: not one of {list(ANALYTIC)}, not a .zip or a run folder with "
         "model.zip, and not 'module:function'"
     )
+
+
+def _rllib_checkpoint(path: Path) -> bool:
+    from ..rl.rllib_run import is_rllib_checkpoint  # no Ray import
+
+    return is_rllib_checkpoint(path)
+
+
+def _from_rllib(path: Path, env, name: str | None, spec: str) -> JudgedPolicy:
+    """An RLlib checkpoint (``baselines/rllib_ppo.py``): its shared policy, mean action."""
+    try:
+        from ..rl.rllib_run import load_rllib_policy
+
+        model = load_rllib_policy(path)
+    except ModuleNotFoundError as exc:
+        raise PolicyError(
+            f"policy {spec!r} is an RLlib checkpoint: needs the rllib extra ({exc.name} is "
+            "missing): pip install 'ppc_marl[rllib]'"
+        ) from None
+    except FileNotFoundError as exc:
+        raise PolicyError(f"policy {spec!r}: {exc}") from None
+    label = name or path.name
+    n, size = env.scenario.n_agents, env.layout.size
+    return JudgedPolicy(label, "rllib_ppo", _predict_rows(model, label, n, size), spec=spec)
 
 
 def _call_factory(spec: str, env):

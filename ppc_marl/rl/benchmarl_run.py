@@ -98,19 +98,26 @@ def main(argv=None) -> int:
     p.add_argument("--algorithm", choices=("mappo", "ippo"), default="mappo")
     p.add_argument("--scenario", default=None, help="scenario name or TOML (default: the config's)")
     p.add_argument(
-        "--task", choices=("formation", "vmas_navigation"), default="formation",
+        "--task",
+        choices=("formation", "vmas_navigation"),
+        default="formation",
         help="vmas_navigation: the peer of the speed comparison (4 agents)",
-    )  # fmt: skip
+    )
     p.add_argument("--envs-per-worker", type=int, default=ENVS_PER_WORKER)
     p.add_argument("--frames-per-batch", type=int, default=FRAMES_PER_BATCH)
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args(argv)
     try:
         res = run_benchmarl(
-            max_frames=a.max_frames, out=a.out, algorithm=a.algorithm, task=a.task,
-            scenario=a.scenario, envs_per_worker=a.envs_per_worker,
-            frames_per_batch=a.frames_per_batch, seed=a.seed,
-        )  # fmt: skip
+            max_frames=a.max_frames,
+            out=a.out,
+            algorithm=a.algorithm,
+            task=a.task,
+            scenario=a.scenario,
+            envs_per_worker=a.envs_per_worker,
+            frames_per_batch=a.frames_per_batch,
+            seed=a.seed,
+        )
     except ModuleNotFoundError as exc:
         p.error(f"needs the torchrl extra ({exc.name} is missing): pip install 'ppc_marl[torchrl]'")
     except ValueError as exc:

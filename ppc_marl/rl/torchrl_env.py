@@ -115,8 +115,10 @@ class FormationTorchRLEnv(EnvBase):
         self.venv.seed(seed)
 
     def _state(self, x, periods, ended=None, term_x=None) -> np.ndarray:
-        """(B, NX N + 1) float32: every copy's state ``x`` (B, N, NX) and time; the rows
-        ``ended`` (K,) from ``term_x`` instead (the last state of an episode that ended)."""
+        """Return every copy's state ``x`` (B, N, NX) and time, (B, NX N + 1) float32.
+
+        The rows ``ended`` (K,) come from ``term_x`` instead (an ended episode's last state).
+        """
         b = self.venv.n_copies
         ph = self.venv.engine.setup.physics
         state = np.empty((b, x.shape[1] * NX + 1), np.float32)

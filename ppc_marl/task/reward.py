@@ -54,7 +54,15 @@ from ..core.records import (
     ME_WIN_MQ,
 )
 
-__all__ = ["TERMS", "TERM_NAMES", "N_TERMS", "RewardWeights", "score", "FLAG_NAMES"]
+__all__ = [
+    "TERMS",
+    "TERM_NAMES",
+    "N_TERMS",
+    "RewardWeights",
+    "score",
+    "FLAG_NAMES",
+    "terms_from_info",
+]
 
 #: (name, default weight) of every reward term, in the order of the compiled scorer.
 TERMS = (
@@ -169,3 +177,8 @@ def score(
             mean /= n
             for i in range(n):
                 terms[r, i] = mean
+
+
+def terms_from_info(info: dict) -> dict:
+    """The reward terms of an env info (its ``reward_<term>`` entries) as ``{term: value}``."""
+    return {name: info[f"reward_{name}"] for name in TERM_NAMES}

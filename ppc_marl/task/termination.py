@@ -27,6 +27,7 @@ __all__ = [
     "TERMINATION_REASONS",
     "DEFAULT_TERMINATE_ON",
     "reason_code",
+    "reason_name",
     "terminate_mask",
     "end_reason",
 ]
@@ -37,6 +38,11 @@ REASONS = ("none", "diverged", "collision", "connectivity", "singularity", "enve
 TERMINATION_REASONS = REASONS[2:]
 DEFAULT_TERMINATE_ON = ("collision", "connectivity", "singularity")
 R_NONE, R_DIVERGED, R_COLLISION, R_CONNECTIVITY, R_SINGULARITY, R_ENVELOPE = range(len(REASONS))
+
+
+def reason_name(code: int) -> str | None:
+    """The reason of a termination code (an info's ``termination_code``); None for 0."""
+    return None if int(code) == 0 else REASONS[int(code)]
 
 
 def reason_code(name: str) -> int:
