@@ -454,6 +454,7 @@ def _env_rows(res: dict, rows: list, pairs: int, burst: float, copies: int, quic
             ("  ratio FormationBatchEnv / VMAS, median of pairs (target >= 2)", vs["ratio"], "x")
         )
         rows.append(("  same ratio, terminate_on=()", noterm["ratio"], "x"))
+    _torchrl_rows(res, rows, pairs, burst, copies)
 
     judge = _child("judge_overhead", 256 if quick else 1024, 100 if quick else 200)
     res["judge_overhead"] = judge
@@ -468,6 +469,24 @@ def _env_rows(res: dict, rows: list, pairs: int, burst: float, copies: int, quic
         ("  FormationBatchEnv.step loop, same copies and policy", judge["env_step_s"] * 1e3, "ms")
     )
     rows.append(("  ratio judge / env step (target <= 1.5)", judge["ratio"], "x"))
+
+
+def _torchrl_rows(res: dict, rows: list, pairs: int, burst: float, copies: int) -> None:
+    """FormationTorchRLEnv against TorchRL's VmasEnv, both stepped as a collector does."""
+    import importlib.util
+
+    if importlib.util.find_spec("torchrl") is None:
+        return
+    peer = ("torchrl", (copies, "vmas")) if importlib.util.find_spec("vmas") else None
+    trl = _side_by_side(("torchrl", (copies, "ours")), peer, pairs, burst)
+    res["torchrl_agent_steps_per_s"] = trl
+    label = f"FormationTorchRLEnv {copies} x 4, step_and_maybe_reset, fixed random actions"
+    rows.append((label, trl["ours"], "1/s"))
+    if "theirs" in trl:
+        rows.append(
+            (f"TorchRL VmasEnv navigation 4 agents, {copies} envs, CPU", trl["theirs"], "1/s")
+        )
+        rows.append(("  ratio FormationTorchRLEnv / VmasEnv (target >= 2)", trl["ratio"], "x"))
 
 
 def _scaling_and_memory_rows(res: dict, rows: list) -> None:

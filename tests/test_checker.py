@@ -162,7 +162,26 @@ class NumpyBoolTermination(FormationParallelEnv):
         return obs, rew, {a: np.bool_(t) for a, t in term.items()}, trunc, infos
 
 
+class InfoKeyOnlyLater(FormationParallelEnv):
+    def step(self, actions):
+        obs, rew, term, trunc, infos = super().step(actions)
+        if self.cycles >= 4:
+            for info in infos.values():
+                info["late"] = 1.0
+        return obs, rew, term, trunc, infos
+
+
+class StringInfo(FormationParallelEnv):
+    def step(self, actions):
+        obs, rew, term, trunc, infos = super().step(actions)
+        for info in infos.values():
+            info["termination_code"] = "none"
+        return obs, rew, term, trunc, infos
+
+
 BREACHES = [
+    (InfoKeyOnlyLater, r"check_env \[spaces\].*step 4.*info keys or shapes differ.*late"),
+    (StringInfo, r"check_env \[spaces\].*info 'termination_code' is a str"),
     (NumpyFloatReward, r"check_env \[spaces\].*reward is float64"),
     (IntegerReward, r"check_env \[spaces\].*reward is int"),
     (IntegerCost, r"check_env \[reward\].*cost is int"),

@@ -1032,3 +1032,28 @@ def test_gymnasium_make_truncates_at_max_episode_steps():
         assert not term
         steps += 1
     assert steps == 500
+
+
+def test_infos_have_fixed_keys_and_shapes():
+    """The same keys and shapes at reset and at every step, for every agent (star_n5: the
+    hub has 4 neighbours, the leaves 1); padding slots read as edges at zero error."""
+    env = ppc_marl.parallel_env("star_n5")
+    _, infos = env.reset(seed=0)
+    n_slots = env.layout.n_slots
+
+    def shapes(info):
+        return {k: np.asarray(v).shape for k, v in info.items()}
+
+    first = shapes(infos["agent_0"])
+    assert first["xi_q"] == (n_slots, 3) and first["margin_p"] == (n_slots,)
+    assert {f"reward_{t}" for t in TERMS} <= set(first)
+    for k in range(5):
+        for a, info in infos.items():
+            assert shapes(info) == first, (k, a)
+            assert all(np.asarray(v).dtype.kind in "biuf" for v in info.values())
+            mask = np.asarray(info["slot_mask"])
+            assert mask.sum() == len(env.scenario.graph.neighbours(env._index[a]))
+            assert np.all(np.asarray(info["xi_p"])[~mask] == 0)
+            assert np.all(np.asarray(info["margin_p"])[~mask] == 1)
+            assert np.all(np.asarray(info["margin_q"])[~mask] == 1)
+        _, _, _, _, infos = env.step(seeded_actions(env, k))

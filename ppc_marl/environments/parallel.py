@@ -109,7 +109,8 @@ class FormationParallelEnv(ParallelEnv):
     and fixed-shape arrays only, so that any trainer can stack them; S = ``layout.n_slots``):
     ``reward_<term>`` for each reward term, ``cost``, ``xi_p`` (S,), ``xi_q`` (S, 3),
     ``margin_p`` and ``margin_q`` (S,) (the step's smallest normalized margins of the
-    slot's edge), ``slot_mask`` (S,) bool (padding slots are zeros), ``saturated``,
+    slot's edge), ``slot_mask`` (S,) bool (a padding slot reads as an edge at zero error:
+    ``xi`` 0, margins 1), ``saturated``,
     ``envelope_violated``, ``termination_code`` (int) and ``t`` [s].
 
     **Version history**: ``formation_v0``: first release. ``formation_v1``: the infos
@@ -410,7 +411,8 @@ class FormationParallelEnv(ParallelEnv):
         infos : dict of str to dict
             Per agent: ``reward_<term>`` (float, one per reward term), ``cost`` (float),
             ``xi_p`` (S,) and ``xi_q`` (S, 3), the normalized errors of the agent's
-            neighbour slots (S = ``layout.n_slots``, padding slots zero), ``margin_p`` and
+            neighbour slots (S = ``layout.n_slots``; a padding slot has ``xi`` 0 and
+            margins 1, as an edge at zero error), ``margin_p`` and
             ``margin_q`` (S,), their smallest normalized margins over the step's physics
             steps (1 at zero error, <= 0 outside the envelope), ``slot_mask`` (S,) bool,
             ``saturated`` (the action was clipped), ``envelope_violated`` (one of the
@@ -483,8 +485,10 @@ class FormationParallelEnv(ParallelEnv):
         xi_p = np.where(mask, flat[self._xi_p_flat][rows], 0.0)
         xi_q = np.where(mask[..., None], flat[self._xi_q_flat][rows], 0.0)
         edges = self._slot_edges[rows]
-        m_p = np.where(mask, np.asarray(mp)[edges], 0.0)
-        m_q = np.where(mask, np.asarray(mq)[edges], 0.0)
+        # a padding slot reads as an edge at zero error: xi 0, margin 1 (so a min over the
+        # slots needs no mask)
+        m_p = np.where(mask, np.asarray(mp)[edges], 1.0)
+        m_q = np.where(mask, np.asarray(mq)[edges], 1.0)
         violated = (np.asarray(left)[edges] & mask).any(axis=1).tolist()
         terms_l, costs_l = np.asarray(terms).tolist(), np.asarray(costs).tolist()
         sat_l = np.asarray(saturated).tolist()
