@@ -1057,3 +1057,13 @@ def test_infos_have_fixed_keys_and_shapes():
             assert np.all(np.asarray(info["margin_p"])[~mask] == 1)
             assert np.all(np.asarray(info["margin_q"])[~mask] == 1)
         _, _, _, _, infos = env.step(seeded_actions(env, k))
+
+
+def test_gymnasium_make_vec_steps_the_joint_view():
+    venv = gymnasium.make_vec("ppc_marl/Formation-v1", num_envs=2, vectorization_mode="sync")
+    obs, infos = venv.reset(seed=3)
+    assert obs.shape == (2, *venv.single_observation_space.shape)
+    for _ in range(3):
+        obs, rew, term, trunc, infos = venv.step(np.zeros((2, 24), np.float32))
+    assert rew.shape == (2,) and np.isfinite(obs).all()
+    venv.close()
