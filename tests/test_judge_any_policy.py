@@ -785,3 +785,36 @@ def test_cli_render_draws_the_episode_and_prints_its_violations(tmp_path, capsys
             assert d >= SCN.d_con[ev["edge"]]
         else:
             assert d <= SCN.d_col[ev["edge"]]
+
+
+def test_a_policy_that_cannot_act_on_a_team_is_skipped_there_with_its_reason(tmp_path, capsys):
+    """A joint policy sized for default's 4 agents runs on default and is skipped, with a
+    one-line reason in the summary, on chain_n8 (8 agents); the rest of the run goes on."""
+    from gymnasium import spaces
+
+    from ppc_marl.evaluation.judge import run_evaluation
+
+    size = ppc_marl.parallel_env("default").layout.size
+
+    class JointZero:
+        observation_space = spaces.Box(-np.inf, np.inf, (4 * size,), np.float32)
+        action_space = spaces.Box(-1, 1, (24,), np.float32)
+
+        def predict(self, obs, deterministic=True):
+            return np.zeros((len(obs), 24), np.float32), None
+
+    res = run_evaluation(
+        out=tmp_path,
+        scenarios=("default", "chain_n8"),
+        policies=["ppc", JointZero()],
+        episodes=2,
+        map_episodes=0,
+        plots=False,
+    )
+    assert set(res["summary"]["default"]) == {"ppc", "JointZero"}
+    assert set(res["summary"]["chain_n8"]) == {"ppc"}
+    (skip,) = res["skipped"]
+    assert skip["scenario"] == "chain_n8" and skip["policy"] == "JointZero"
+    assert "expects observations of shape" in skip["reason"]
+    assert "skipped" in (tmp_path / "summary.md").read_text()
+    assert "note: skipping" in capsys.readouterr().err

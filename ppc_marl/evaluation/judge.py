@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,7 +18,7 @@ import numpy as np
 
 from ..environments.batch import FormationBatchEnv
 from ..scenario import Scenario, load_scenario
-from .policy_spec import resolve_policy
+from .policy_spec import PolicyMismatch, resolve_policy
 from .report import COLUMNS, EvaluationReport, evaluate, markdown_table
 
 __all__ = ["run_evaluation", "guarantee_map", "find_models", "default_models", "METRICS"]
@@ -246,19 +247,27 @@ def _evaluate_all(st: _Settings) -> dict:
     if policies is None:
         policies = ["ppc", "gradient", "zero", *find_models()[0]]
     seeds = list(range(seed, seed + episodes))
-    # every policy resolved (and refused) before anything runs
-    judged = {}
+    # every policy resolved (and refused) before anything runs; one that cannot act on
+    # a scenario's team (its observation or action size) is skipped there with the reason
+    judged, skipped = {}, []
     for scn_name in scenarios:
         probe = FormationBatchEnv(load_scenario(scn_name), n_copies=1, autoreset=False)
-        judged[scn_name] = [resolve_policy(spec, probe) for spec in policies]
+        judged[scn_name] = []
+        for spec in policies:
+            try:
+                judged[scn_name].append((spec, resolve_policy(spec, probe)))
+            except PolicyMismatch as exc:
+                label = str(spec) if isinstance(spec, (str, os.PathLike)) else type(spec).__name__
+                skipped.append({"scenario": scn_name, "policy": label, "reason": str(exc)})
+                print(f"note: skipping {label} on {scn_name}: {exc}", file=sys.stderr)
     reports: list[EvaluationReport] = []
     if backend == "ray":
-        jobs = [(spec, s, episodes, seed, on_error) for s in scenarios for spec in policies]
+        jobs = [(spec, s, episodes, seed, on_error) for s in scenarios for spec, _ in judged[s]]
         with tqdm(total=len(jobs), desc="evaluate (ray)", unit="policy") as bar:
             reports = _ray_map(_evaluate_spec, jobs, bar)
     else:
         for scn_name in scenarios:
-            for pol in tqdm(judged[scn_name], desc=f"evaluate {scn_name}", unit="policy"):
+            for _, pol in tqdm(judged[scn_name], desc=f"evaluate {scn_name}", unit="policy"):
                 reports.append(
                     evaluate(pol, scn_name, episodes, seed, trace=True, on_error=on_error)
                 )
@@ -273,7 +282,9 @@ def _evaluate_all(st: _Settings) -> dict:
     _write_rows(out / "episodes.csv", rows)
     _write_rows(out / "violations.csv", violations)
     # zero leaves every envelope at once; in-memory policies cannot reach worker processes
-    mapped = [p for p in policies if isinstance(p, (str, os.PathLike)) and p != "zero"]
+    mapped = [
+        p for p, _ in judged[scenarios[0]] if isinstance(p, (str, os.PathLike)) and p != "zero"
+    ]
     map_rows = []
     if map_episodes > 0 and periods and scales:
         total = len(mapped) * len(periods) * len(scales)
@@ -288,6 +299,7 @@ def _evaluate_all(st: _Settings) -> dict:
         "seeds": [seeds[0], seeds[-1]],
         "summary": summary,
         "worst_seeds": {f"{r.scenario}/{r.policy}": r.worst() for r in reports},
+        "skipped": skipped,
         "guarantee_map": map_rows,
     }
     (out / "summary.json").write_text(json.dumps(result, indent=2, default=float) + "\n")
@@ -297,6 +309,9 @@ def _evaluate_all(st: _Settings) -> dict:
         md.append("")
         md.append(markdown_table(summary[s]))
         md.append("")
+        for sk in (k for k in skipped if k["scenario"] == s):
+            md.append(f"* skipped {sk['policy']}: {sk['reason']}")
+            md.append("")
     md.append("Worst episodes (smallest margin first), to draw one:")
     md.append("`ppc-marl render SCENARIO --policy SPEC --seed S`")
     md.append("")

@@ -41,7 +41,7 @@ import numpy as np
 from ..controllers import CONTROLLERS
 from ..policies import policy_for
 
-__all__ = ["JudgedPolicy", "PolicyError", "resolve_policy", "ANALYTIC"]
+__all__ = ["JudgedPolicy", "PolicyError", "PolicyMismatch", "resolve_policy", "ANALYTIC"]
 
 #: Policy names resolved without loading anything.
 ANALYTIC = (*CONTROLLERS, "random")
@@ -50,6 +50,11 @@ ANALYTIC = (*CONTROLLERS, "random")
 class PolicyError(ValueError):
     """A policy that cannot act on a scenario, or failed while acting (names the policy,
     and where it happened: the episode's seed, the step, the agent)."""
+
+
+class PolicyMismatch(PolicyError):
+    """A policy whose declared observation or action size does not fit a scenario (it may
+    fit another: the evaluation skips it on this one)."""
 
 
 @dataclass(frozen=True)
@@ -163,13 +168,13 @@ def _predict_rows(model, label: str, n: int, size: int) -> Callable:
     act_shape = _space_shape(getattr(model, "action_space", None))
     joint = obs_shape == (n * size,)
     if obs_shape is not None and obs_shape not in ((size,), (n * size,)):
-        raise PolicyError(
+        raise PolicyMismatch(
             f"policy {label!r} expects observations of shape {obs_shape}; this scenario gives "
             f"({size},) per agent (or ({n * size},) joint over its {n} agents)"
         )
     want_act = (n * 6,) if joint else (6,)
     if act_shape is not None and act_shape != want_act:
-        raise PolicyError(
+        raise PolicyMismatch(
             f"policy {label!r} gives actions of shape {act_shape}; this scenario needs "
             f"{want_act} ({'joint over ' + str(n) + ' agents' if joint else 'per agent'})"
         )
