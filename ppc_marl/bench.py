@@ -352,17 +352,26 @@ def _child(fn: str, *args, env: dict | None = None):
     return json.loads(lines[-1])
 
 
-def run_bench(out: str | Path | None = "results/bench.json", quick: bool = False) -> dict:
-    """Run the benchmarks, print a table and write JSON to ``out`` (None: don't write)."""
+def run_bench(
+    out: str | Path | None = "results/bench.json", quick: bool = False, benchmarl: bool = False
+) -> dict:
+    """Run the benchmarks, print a table and write JSON to ``out`` (None: don't write).
+
+    ``benchmarl``: also BenchMARL MAPPO on this env and on VMAS ``navigation`` with the
+    same settings (about 5 minutes each at the full settings).
+    """
     pairs = 6 if quick else 20  # bursts per side, taking turns
     burst = 0.5
     copies = 256 if quick else 1024
     rows: list[tuple[str, float | None, str]] = []
-    res: dict = {"command": "ppc-marl bench" + (" --quick" if quick else ""), "machine": _machine()}
+    flags = (" --quick" if quick else "") + (" --benchmarl" if benchmarl else "")
+    res: dict = {"command": "ppc-marl bench" + flags, "machine": _machine()}
     _first_use_rows(res, rows)
     _continuous_rows(res, rows)
     _env_rows(res, rows, pairs, burst, copies, quick)
     _scaling_and_memory_rows(res, rows)
+    if benchmarl:
+        _benchmarl_rows(res, rows, quick)
     _print_table(res, rows)
     if out is not None:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
@@ -487,6 +496,34 @@ def _torchrl_rows(res: dict, rows: list, pairs: int, burst: float, copies: int) 
             (f"TorchRL VmasEnv navigation 4 agents, {copies} envs, CPU", trl["theirs"], "1/s")
         )
         rows.append(("  ratio FormationTorchRLEnv / VmasEnv (target >= 2)", trl["ratio"], "x"))
+
+
+def _benchmarl_rows(res: dict, rows: list, quick: bool) -> None:
+    """BenchMARL MAPPO frames/s, training included, on this env and on VMAS navigation
+    (4 agents), one after the other, each in a fresh process, with the same settings."""
+    frames, per_batch, envs = (12_000, 6_000, 60) if quick else (120_000, 60_000, 600)
+    got = {}
+    for task in ("formation", "vmas_navigation"):
+        code = (
+            "import json, tempfile; from ppc_marl.rl.benchmarl_run import run_benchmarl; "
+            f"print(json.dumps(run_benchmarl(max_frames={frames}, frames_per_batch={per_batch}, "
+            f"envs_per_worker={envs}, task={task!r}, out=tempfile.mkdtemp())))"
+        )
+        env = {**os.environ, "PPC_MARL_QUIET": "1"}
+        proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+        if proc.returncode != 0:
+            rows.append(
+                (f"BenchMARL MAPPO on {task}: failed ({proc.stderr.strip()[-120:]})", None, "")
+            )
+            return
+        got[task] = json.loads(proc.stdout.strip().splitlines()[-1])
+    res["benchmarl_mappo"] = {"frames": frames, "frames_per_batch": per_batch, "envs": envs, **got}
+    ours, vmas = got["formation"]["frames_per_second"], got["vmas_navigation"]["frames_per_second"]
+    rows.append(
+        (f"BenchMARL MAPPO, {envs} envs, {per_batch} frames/batch: this env", ours, "frames/s")
+    )
+    rows.append(("  same on VMAS navigation, 4 agents", vmas, "frames/s"))
+    rows.append(("  ratio (target >= 1)", ours / vmas, "x"))
 
 
 def _scaling_and_memory_rows(res: dict, rows: list) -> None:

@@ -274,7 +274,7 @@ def cmd_scenarios(args) -> int:
 def cmd_bench(args) -> int:
     from .bench import run_bench
 
-    run_bench(out=args.out, quick=args.quick)
+    run_bench(out=args.out, quick=args.quick, benchmarl=args.benchmarl)
     return 0
 
 
@@ -426,6 +426,11 @@ def _add_tool_commands(sub, controllers: list) -> None:
     sb = sub.add_parser("bench", help="measure speed and memory; print a table, write JSON")
     sb.add_argument("--out", default="results/bench.json")
     sb.add_argument("--quick", action="store_true", help="fewer repetitions")
+    sb.add_argument(
+        "--benchmarl",
+        action="store_true",
+        help="also BenchMARL MAPPO here and on VMAS navigation (the torchrl extra; ~10 min)",
+    )
     sb.set_defaults(func=cmd_bench)
 
 
