@@ -143,6 +143,7 @@ class FormationBatchEnv:
         self.action_space = t.action_space("agent_0")
         self.reset_infos: list[dict] = [{} for _ in range(self.num_envs)]
         self._copy_seeds: list[int | None] = [None] * b
+        self._any_seed = False  # some copy has a seed waiting (seed_pending's fast path)
         if seed is not None:
             self.seed(seed)
         self._frozen = np.zeros(b, bool)
@@ -179,6 +180,7 @@ class FormationBatchEnv:
             seed = int(np.random.SeedSequence().generate_state(1)[0])
         base = validate_seed(seed)
         self._copy_seeds = [base + b for b in range(self.n_copies)]
+        self._any_seed = True
         return [s for s in self._copy_seeds for _ in range(self.n_agents)]
 
     def seed_copies(self, seeds) -> None:
@@ -189,6 +191,7 @@ class FormationBatchEnv:
                 f"seed_copies needs {self.n_copies} seeds (one per copy), got {len(seeds)}"
             )
         self._copy_seeds = list(seeds)
+        self._any_seed = True
 
     def reset(self):
         """SB3 VecEnv.reset: start a new episode in every copy.
@@ -215,6 +218,7 @@ class FormationBatchEnv:
         if seeded:
             eng.seed(seeded, [self._copy_seeds[b] for b in seeded])
         self._copy_seeds = [None] * self.n_copies
+        self._any_seed = False
         self._actions = None  # a pending step_async belongs to the previous episodes
         obs = np.zeros((self.n_copies, self.n_agents, self.layout.size), eng.obs_dtype)
         failed = eng.start(np.arange(self.n_copies), obs)
@@ -232,6 +236,8 @@ class FormationBatchEnv:
     @property
     def seed_pending(self) -> np.ndarray:
         """(n_copies,) bool: the copies given a seed for their next reset."""
+        if not self._any_seed:
+            return np.zeros(self.n_copies, bool)
         return np.array([s is not None for s in self._copy_seeds])
 
     def reset_copies(self, copies) -> np.ndarray:
@@ -274,6 +280,7 @@ class FormationBatchEnv:
             eng.seed(seeded, [self._copy_seeds[b] for b in seeded])
             for b in seeded:
                 self._copy_seeds[b] = None
+            self._any_seed = any(s is not None for s in self._copy_seeds)
         self._actions = None
         obs = np.zeros((self.n_copies, self.n_agents, self.layout.size), eng.obs_dtype)
         self._check_failed(eng.start(idx, obs), idx)
