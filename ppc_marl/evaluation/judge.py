@@ -262,6 +262,9 @@ def _evaluate_all(st: _Settings) -> dict:
                 print(f"note: skipping {label} on {scn_name}: {exc}", file=sys.stderr)
     reports: list[EvaluationReport] = []
     if backend == "ray":
+        # compile (and cache) the kernels once here, so that the Ray workers of this
+        # machine load them instead of each compiling them at once
+        evaluate("ppc", scenarios[0], 1, seed)
         jobs = [(spec, s, episodes, seed, on_error) for s in scenarios for spec, _ in judged[s]]
         with tqdm(total=len(jobs), desc="evaluate (ray)", unit="policy") as bar:
             reports = _ray_map(_evaluate_spec, jobs, bar)
