@@ -212,21 +212,36 @@ class FormationBatchEnv:
         ValueError
             If a copy's initial formation could not be sampled.
         """
-        # seeded copies restart their streams; the others continue theirs
-        eng = self.engine
-        seeded = [b for b, s in enumerate(self._copy_seeds) if s is not None]
-        if seeded:
-            eng.seed(seeded, [self._copy_seeds[b] for b in seeded])
-        self._copy_seeds = [None] * self.n_copies
-        self._any_seed = False
-        self._actions = None  # a pending step_async belongs to the previous episodes
-        obs = np.zeros((self.n_copies, self.n_agents, self.layout.size), eng.obs_dtype)
-        failed = eng.start(np.arange(self.n_copies), obs)
-        self._check_failed(failed, np.arange(self.n_copies))
+        obs = self._start(np.arange(self.n_copies))
         self._started = True
-        self._frozen[:] = False
         self.reset_infos = [{} for _ in range(self.num_envs)]
         return obs.reshape(self.num_envs, -1)
+
+    def _start(self, idx: np.ndarray) -> np.ndarray:
+        """Start new episodes in copies ``idx``; return the (B, N, size) observations.
+
+        Copies given a seed restart their streams from it, the others continue theirs;
+        they run again. Only the rows ``idx`` are filled.
+        """
+        eng = self.engine
+        seeded = [int(b) for b in idx if self._copy_seeds[b] is not None]
+        if seeded:
+            eng.seed(seeded, [self._copy_seeds[b] for b in seeded])
+            for b in seeded:
+                self._copy_seeds[b] = None
+            self._any_seed = any(s is not None for s in self._copy_seeds)
+        self._actions = None  # a pending step_async belongs to the previous episodes
+        obs = np.zeros((self.n_copies, self.n_agents, self.layout.size), eng.obs_dtype)
+        self._check_failed(eng.start(idx, obs), idx)
+        self._frozen[idx] = False
+        return obs
+
+    def _copies(self, name: str, copies) -> np.ndarray:
+        """``copies`` as int64 indices, or a ValueError naming ``name`` and the range."""
+        idx = np.asarray(copies, dtype=np.int64).reshape(-1)
+        if idx.size and (idx.min() < 0 or idx.max() >= self.n_copies):
+            raise ValueError(f"{name}: copies must be in [0, {self.n_copies}), got {idx.tolist()}")
+        return idx
 
     @property
     def started(self) -> bool:
@@ -267,25 +282,10 @@ class FormationBatchEnv:
         """
         if not self._started:
             raise RuntimeError("reset() must be called before reset_copies()")
-        idx = np.asarray(copies, dtype=np.int64).reshape(-1)
-        if idx.size and (idx.min() < 0 or idx.max() >= self.n_copies):
-            raise ValueError(
-                f"reset_copies: copies must be in [0, {self.n_copies}), got {idx.tolist()}"
-            )
+        idx = self._copies("reset_copies", copies)
         if len(np.unique(idx)) != len(idx):
             raise ValueError(f"reset_copies: repeated copies in {idx.tolist()}")
-        eng = self.engine
-        seeded = [int(b) for b in idx if self._copy_seeds[b] is not None]
-        if seeded:
-            eng.seed(seeded, [self._copy_seeds[b] for b in seeded])
-            for b in seeded:
-                self._copy_seeds[b] = None
-            self._any_seed = any(s is not None for s in self._copy_seeds)
-        self._actions = None
-        obs = np.zeros((self.n_copies, self.n_agents, self.layout.size), eng.obs_dtype)
-        self._check_failed(eng.start(idx, obs), idx)
-        self._frozen[idx] = False
-        return obs[idx]
+        return self._start(idx)[idx]
 
     def freeze(self, copies) -> None:
         """Stop stepping ``copies`` until the next ``reset()``, as if their episodes had ended.
@@ -295,10 +295,7 @@ class FormationBatchEnv:
         """
         if self.autoreset:
             raise RuntimeError("freeze() needs autoreset=False (a finished copy would restart)")
-        idx = np.asarray(copies, dtype=np.int64)
-        if idx.size and (idx.min() < 0 or idx.max() >= self.n_copies):
-            raise ValueError(f"freeze: copies must be in [0, {self.n_copies}), got {idx.tolist()}")
-        self._frozen[idx] = True
+        self._frozen[self._copies("freeze", copies)] = True
 
     def _check_failed(self, failed, copies) -> None:
         if failed.any():

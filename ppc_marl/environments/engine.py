@@ -80,7 +80,6 @@ class StepEngine:
             bool(observe_position),
             bool(autoreset),
         )
-        self.autoreset = bool(autoreset)
         self.obs_dtype = np.dtype(obs_dtype)
         self.obs_size = None
         n, m = scn.n_agents, scn.n_edges

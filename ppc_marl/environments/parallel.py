@@ -174,7 +174,6 @@ class FormationParallelEnv(ParallelEnv):
         topo = self.engine.setup.topo
         ptr, edge_of = topo.ptr, topo.inc[:, 1]
         # agent i's slots are incidences ptr[i]:ptr[i + 1]; gathers for all agents at once
-        self._rows = [(int(ptr[i]), int(ptr[i + 1])) for i in range(scn.n_agents)]
         self._slot_edges = edge_of.copy()
         agent_of_row = np.repeat(np.arange(scn.n_agents), np.diff(ptr))
         slot_of_row = np.arange(len(edge_of)) - ptr[agent_of_row]
@@ -186,7 +185,7 @@ class FormationParallelEnv(ParallelEnv):
         base = agent_of_row * size + slot_of_row * SLOT_SIZE
         self._xi_p_flat = base + xi_p0
         self._xi_q_flat = (base + xi_q0)[:, None] + np.arange(3)
-        # the infos' per-slot arrays have the observation's n_slots, padded with zeros
+        # the infos' per-slot arrays have the observation's n_slots (padding: see _infos)
         slots = np.arange(self.layout.n_slots)
         self._slot_mask = slots[None, :] < np.diff(ptr)[:, None]  # (N, n_slots)
         self._slot_rows = np.where(self._slot_mask, ptr[:-1, None] + slots[None, :], 0)

@@ -192,7 +192,6 @@ def step_range(
     frozen = inputs.frozen
     for b in range(lo, hi):
         _clear(b, out)
-        out.copy[b, C_PERIODS] = batch.state.periods[b]
         if frozen[b] and batch.monitor.counts[b, Count.DIVERGED] > 0:
             fill2(out.obs[b], 0.0)  # as at its last step: the state itself is not finite
         elif frozen[b]:
@@ -207,14 +206,14 @@ def step_range(
             )
         else:
             _step(b, inputs.actions, batch, setup, task, out, w, scratch)
-            out.copy[b, C_PERIODS] = batch.state.periods[b]
-            if task.autoreset and out.copy[b, C_DONE] > 0:
-                copy2(out.term_x[b], batch.state.x[b])
-                if start_copy(b, False, spec, batch, setup, w):
-                    x = batch.state.x[b]
-                    observe(x, 0.0, task.n_slots, task.with_position, setup, w, out.obs[b])
-                else:
-                    out.copy[b, C_FAILED] = 1
+        out.copy[b, C_PERIODS] = batch.state.periods[b]  # before an autoreset zeroes it
+        if task.autoreset and out.copy[b, C_DONE] > 0:  # never a frozen copy (_clear)
+            copy2(out.term_x[b], batch.state.x[b])
+            if start_copy(b, False, spec, batch, setup, w):
+                x = batch.state.x[b]
+                observe(x, 0.0, task.n_slots, task.with_position, setup, w, out.obs[b])
+            else:
+                out.copy[b, C_FAILED] = 1
 
 
 @kernel(parallel=True)

@@ -73,6 +73,7 @@ class FormationTorchRLEnv(EnvBase):
         self._obs = np.zeros((b, n, venv.layout.size), np.float32)  # each copy's current
         self._ended = np.zeros(b, bool)  # restarted inside the last step, not yet handed out
         self._running = np.zeros(b, bool)  # no actions before a copy's first reset
+        self._none_frozen = np.zeros(b, bool)  # the copies restart themselves: none waits
         self._make_specs()
 
     # ------------------------------------------------------------------ specs
@@ -178,7 +179,7 @@ class FormationTorchRLEnv(EnvBase):
         actions = validated_actions(action.reshape(venv.num_envs, 6), venv.n_copies, venv.n_agents)
         eng = venv.engine
         out = eng.step(
-            self._no_frozen(), actions.reshape(self._obs.shape[:2] + (6,)), self._obs.shape[2]
+            self._none_frozen, actions.reshape(self._obs.shape[:2] + (6,)), self._obs.shape[2]
         )
         ended = out.copy[:, C_DONE] > 0
         if (out.copy[:, C_FAILED] > 0).any():
@@ -195,6 +196,3 @@ class FormationTorchRLEnv(EnvBase):
         cost = out.agent[:, :, A_COST].astype(np.float32)
         reward = out.agent[:, :, A_REWARD].astype(np.float32)
         return self._td(obs, cost, state, reason, (ended, reason > 0, truncated), reward)
-
-    def _no_frozen(self) -> np.ndarray:
-        return np.zeros(self.venv.n_copies, bool)
