@@ -30,11 +30,11 @@ from .scenario import (
 from .task.observation import ObservationLayout
 from .task.termination import REASONS
 
-if "ppc_marl/Formation-v1" not in _gymnasium.registry:
+if "ppc_marl/Formation-v2" not in _gymnasium.registry:
     # max_episode_steps is the default scenario's duration / control period (500);
     # pass max_episode_steps=... to gymnasium.make for scenarios of another length
     _gymnasium.register(
-        id="ppc_marl/Formation-v1",
+        id="ppc_marl/Formation-v2",
         entry_point="ppc_marl.environments.joint:FormationJointEnv",
         max_episode_steps=500,
     )

@@ -35,21 +35,33 @@ REPO = Path(__file__).resolve().parents[1]
 CONFIGS = REPO / "baselines" / "configs"
 N = 4  # agents in `default`
 CYCLES = 20  # episode length of the tiny training runs
-BUDGET = {"ppo": 512, "residual_ppo": 512, "sac": 300}
+BUDGET = {"ppo": 512, "ppo_lag": 512, "residual_ppo": 512, "sac": 300, "dagger": 240}
+_CURVE = {"curve_episodes": 2, "curve_every": 256}  # learning-curve points: cheap ones
 _PPO_SMALL = {
     "n_copies": 2,
     "max_cycles": CYCLES,
     "policy_kwargs": {"net_arch": [32, 32]},
     "hyperparameters": {"n_steps": 16, "batch_size": 64, "n_epochs": 1},
+    **_CURVE,
 }  # 2 copies x 4 agents x 16 steps = 128 agent-steps per rollout
 OVERRIDES = {
     "ppo": _PPO_SMALL,
+    "ppo_lag": _PPO_SMALL,
     "residual_ppo": _PPO_SMALL,
     "sac": {
+        "n_copies": 2,
         "max_cycles": CYCLES,
         "policy_kwargs": {"net_arch": [32, 32]},
         "hyperparameters": {"learning_starts": 50, "batch_size": 32, "buffer_size": 1000},
+        **_CURVE,
     },
+    "dagger": {
+        "n_copies": 2,
+        "max_cycles": CYCLES,
+        "policy_kwargs": {"net_arch": [32, 32]},
+        "hyperparameters": {"rollout_steps": 10, "gradient_steps": 20, "batch_size": 64},
+        **_CURVE,
+    },  # 2 copies x 4 agents x 10 steps = 80 rows per iteration, 3 iterations
 }
 
 
@@ -90,7 +102,7 @@ def runs(tmp_path_factory) -> dict[str, Path]:
 
 
 # ---------------------------------------------------------------------------- training
-@pytest.mark.parametrize("algo", ["ppo", "residual_ppo", "sac"])
+@pytest.mark.parametrize("algo", training.ALGOS)
 def test_tiny_training_run_writes_model_config_and_monitor(runs, algo):
     run = runs[algo]
     assert run.name == algo
@@ -120,6 +132,107 @@ def test_tiny_training_run_writes_model_config_and_monitor(runs, algo):
 
     model = (SAC if algo == "sac" else PPO).load(run / "model.zip", device="cpu")
     assert model.num_timesteps == cfg["trained_timesteps"]
+
+
+@pytest.mark.parametrize("algo", training.ALGOS)
+def test_every_run_writes_its_learning_curve(runs, algo):
+    """Judged at the start, every curve_every agent-steps and at the end, on the curve's
+    own seeds (never the evaluation's 0-99)."""
+    from ppc_marl.evaluation.curves import CURVE_FIELDS, CURVE_SEED, read_curve
+
+    path = runs[algo] / "learning_curve.csv"
+    assert path.read_text().splitlines()[0].split(",") == list(CURVE_FIELDS)
+    rows = read_curve(path)
+    cfg = yaml.safe_load((runs[algo] / "config.yaml").read_text())
+    steps = [r["agent_steps"] for r in rows]
+    assert steps[0] == 0 and steps[-1] == cfg["trained_timesteps"]
+    assert steps == sorted(steps) and len(set(steps)) == len(steps) >= 2
+    walls = [r["wall_s"] for r in rows]
+    assert walls == sorted(walls) and walls[0] >= 0
+    for r in rows:
+        assert 0.0 <= r["held"] <= 1.0 and 0.0 <= r["cost_free"] <= 1.0 and r["cost"] >= 0
+    # the first point is the untrained policy, judged as ppc_marl.evaluate judges it
+    assert CURVE_SEED >= 10_000 + 1000
+    if algo == "ppo_lag":
+        assert all(r["extra"] >= 0 for r in rows)  # the multiplier
+        assert cfg["multiplier"] == pytest.approx(rows[-1]["extra"])
+    else:
+        assert all(math.isnan(r["extra"]) for r in rows)
+
+
+def test_lagrangian_penalty_and_dual_step_by_hand():
+    """(r - lambda c) / (1 + lambda) against the env's own reward and cost, and the dual
+    step lambda <- max(0, lambda + lr (mean cost per agent-step x max_cycles - d))."""
+    from ppc_marl.rl.lagrangian import LagrangianVecEnv
+
+    steps = 60
+    plain = SharedPolicyVecEnv("default", n_copies=2, seed=5, max_cycles=steps)
+    wrapped = LagrangianVecEnv(
+        SharedPolicyVecEnv("default", n_copies=2, seed=5, max_cycles=steps),
+        cost_limit=0.5,
+        lr_lambda=0.1,
+        lambda_init=2.0,
+    )
+    plain.reset(), wrapped.reset()
+    zero = np.zeros((8, 6), np.float32)
+    zero[:, 0] = np.tile([1.0, -1.0], 4)  # full force apart and together: costs appear
+    costs = []
+    for _ in range(steps):
+        _, r_plain, _, _ = plain.step(zero)
+        _, r_lag, _, _ = wrapped.step(zero)
+        c = plain.last_costs.reshape(-1).copy()
+        costs.append(c)
+        np.testing.assert_allclose(r_lag, (r_plain - 2.0 * c) / 3.0, rtol=1e-6, atol=1e-6)
+    assert np.concatenate(costs).sum() > 0
+    jc = np.concatenate(costs).mean() * steps
+    assert wrapped.update_multiplier() == pytest.approx(jc)
+    assert wrapped.multiplier == pytest.approx(max(0.0, 2.0 + 0.1 * (jc - 0.5)))
+    # a cost below the limit lowers lambda, never below 0
+    wrapped.multiplier, wrapped.cost_limit = 0.01, 1e6
+    wrapped.step(zero)
+    wrapped.update_multiplier()
+    assert wrapped.multiplier == 0.0
+    for bad in ({"cost_limit": -1.0}, {"lr_lambda": 0.0}, {"lambda_init": float("nan")}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            LagrangianVecEnv(SharedPolicyVecEnv("default"), **bad)
+
+
+def test_dagger_fits_ppc_on_the_states_it_visits(tmp_path):
+    """After a few iterations the network's action is much closer to PPC's than the
+    untrained network's was, on observations neither has seen (other seeds)."""
+    from stable_baselines3 import PPO
+
+    from ppc_marl.policies import PPCPolicy
+    from ppc_marl.rl.imitation import DaggerSettings, dagger
+
+    venv = SharedPolicyVecEnv("default", n_copies=4, seed=11, max_cycles=50)
+    model = PPO("MlpPolicy", venv, seed=0, device="cpu", policy_kwargs={"net_arch": [64, 64]})
+    probe = SharedPolicyVecEnv("default", n_copies=4, seed=99, max_cycles=50)
+    expert = PPCPolicy(probe)
+    obs, rows, labels = probe.reset(), [], []
+    for _ in range(50):
+        rows.append(obs)
+        labels.append(expert.predict(obs)[0])  # along the episode: PPC's memory is set
+        obs = probe.step(labels[-1])[0]
+    rows, target = np.concatenate(rows), np.clip(np.concatenate(labels), -1, 1)
+
+    def error() -> float:
+        act = model.predict(rows, deterministic=True)[0]
+        return float(np.mean((act - target) ** 2))
+
+    before = error()
+    seen = []
+    # expert_decay 1: every copy driven by PPC (behaviour cloning), the states of `rows`
+    settings = DaggerSettings(
+        rollout_steps=50, gradient_steps=300, batch_size=256, expert_decay=1.0
+    )
+    dagger(model, venv, 3 * 50 * 16, settings, on_iteration=lambda m: seen.append(error()))
+    assert model.num_timesteps == 3 * 50 * 16 and len(seen) == 3
+    assert seen[-1] < seen[0] < before and seen[-1] < 0.5 * before, (before, seen)
+    with pytest.raises(ValueError, match="unknown.*nope"):
+        DaggerSettings.from_dict({"nope": 1})
+    with pytest.raises(ValueError, match="expert_decay"):
+        DaggerSettings.from_dict({"expert_decay": 1.5})
 
 
 def test_resume_continues_up_to_the_total(runs, tmp_path):
@@ -351,7 +464,7 @@ def test_evaluation_episodes_are_the_parallel_envs_seeded_episodes():
         assert row["min_margin"] == pytest.approx(env.episode_min_margin.min(), rel=1e-6)
 
 
-@pytest.mark.parametrize("algo", ["ppo", "residual_ppo", "sac"])
+@pytest.mark.parametrize("algo", training.ALGOS)
 def test_evaluate_a_trained_model_folder(runs, algo):
     report = ppc_marl.evaluate(str(runs[algo]), "default", episodes=2, seed=0, max_cycles=CYCLES)
     rows = report.episodes

@@ -1,4 +1,4 @@
-"""The ParallelEnv (formation_v1), its AEC form and the Gymnasium joint view.
+"""The ParallelEnv (formation_v2), its AEC form and the Gymnasium joint view.
 
 Expected values come from the state (``env.engine.state.x`` through ``unpack_state``),
 the scenario's own numbers, the simulator or the dynamics run by hand, or the
@@ -77,7 +77,7 @@ def chain_state(v=None):
 def test_metadata_agents_and_spaces():
     env = ppc_marl.parallel_env("default")
     md = env.metadata
-    assert md["name"] == "formation_v1"
+    assert md["name"] == "formation_v2"
     assert set(md["render_modes"]) == {"human", "rgb_array"}
     assert md["render_fps"] > 0
     assert md["is_parallelizable"] is True
@@ -91,8 +91,9 @@ def test_metadata_agents_and_spaces():
         assert sp.shape == (6,) and sp.dtype == np.float32
         np.testing.assert_array_equal(sp.low, -np.ones(6))
         np.testing.assert_array_equal(sp.high, np.ones(6))
-    # 16 own entries (v, omega, euler, rot6, time) + max degree 2 slots of 17
-    assert env.layout.size == 16 + 2 * 17
+    # 16 own entries (v, omega, euler, rot6, time) + 4 slots of 17 (the default n_slots;
+    # default's chain has degree 2, the other two slots are padding)
+    assert env.layout.size == 16 + 4 * 17
     obs, infos = env.reset(seed=0)
     assert env.agents == env.possible_agents and set(obs) == set(infos) == set(env.agents)
     for a, o in obs.items():
@@ -974,10 +975,10 @@ def test_aec_rejected_action_mid_cycle_raises_and_the_cycle_continues():
 def test_gymnasium_registration_and_env_checker():
     from gymnasium.utils.env_checker import check_env
 
-    assert gymnasium.spec("ppc_marl/Formation-v1").max_episode_steps == 500
+    assert gymnasium.spec("ppc_marl/Formation-v2").max_episode_steps == 500
     scn = ppc_marl.load_scenario("default")
     assert round(scn.duration / scn.control_period) == 500
-    env = gymnasium.make("ppc_marl/Formation-v1")
+    env = gymnasium.make("ppc_marl/Formation-v2")
     assert isinstance(env.unwrapped, FormationJointEnv)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -1022,7 +1023,7 @@ def test_joint_view_matches_the_parallel_env():
 
 
 def test_gymnasium_make_truncates_at_max_episode_steps():
-    env = gymnasium.make("ppc_marl/Formation-v1", max_cycles=10_000)
+    env = gymnasium.make("ppc_marl/Formation-v2", max_cycles=10_000)
     policy = ppc_marl.PPCPolicy(env)
     obs, _ = env.reset(seed=0)
     steps, trunc = 0, False
@@ -1060,10 +1061,43 @@ def test_infos_have_fixed_keys_and_shapes():
 
 
 def test_gymnasium_make_vec_steps_the_joint_view():
-    venv = gymnasium.make_vec("ppc_marl/Formation-v1", num_envs=2, vectorization_mode="sync")
+    venv = gymnasium.make_vec("ppc_marl/Formation-v2", num_envs=2, vectorization_mode="sync")
     obs, infos = venv.reset(seed=3)
     assert obs.shape == (2, *venv.single_observation_space.shape)
     for _ in range(3):
         obs, rew, term, trunc, infos = venv.step(np.zeros((2, 24), np.float32))
     assert rew.shape == (2,) and np.isfinite(obs).all()
     venv.close()
+
+
+@pytest.mark.parametrize("name", ppc_marl.scenario_names())
+def test_every_shipped_scenario_has_the_same_observation_size(name):
+    """formation_v2: one shared policy runs on every shipped team (zero-shot transfer)."""
+    env = ppc_marl.parallel_env(name)
+    assert env.layout.n_slots == ppc_marl.environments.options.DEFAULT_N_SLOTS == 4
+    assert env.observation_space("agent_0").shape == (16 + 4 * 17,)
+    obs, _ = env.reset(seed=3)
+    degree = env.scenario.graph.degree
+    for i, a in enumerate(env.possible_agents):
+        mask = env.layout.split(obs[a])["mask"][:, 0]
+        np.testing.assert_array_equal(mask, np.arange(4) < degree[i])
+        slots = env.layout.split(obs[a])
+        for name_, _w in ppc_marl.task.observation.SLOT_FIELDS:
+            assert not slots[name_][int(degree[i]) :].any(), (a, name_)
+
+
+def test_n_slots_option():
+    env = ppc_marl.parallel_env("default", n_slots=6)
+    assert env.layout.n_slots == 6 and env.observation_space("agent_0").shape == (16 + 6 * 17,)
+    ppc = env.reset(seed=0)[0]
+    ref = ppc_marl.parallel_env("default").reset(seed=0)[0]
+    for a in ref:  # the extra slots are padding only
+        np.testing.assert_array_equal(ppc[a][: ref[a].size], ref[a])
+        assert not ppc[a][ref[a].size :].any()
+    with pytest.raises(ValueError, match=r"n_slots must be >= the scenario's largest degree 4"):
+        ppc_marl.parallel_env("star_n5", n_slots=3)
+    with pytest.raises(TypeError, match="n_slots must be an integer"):
+        ppc_marl.parallel_env("default", n_slots=2.5)
+    # a tree of larger degree than the default gets as many slots as it needs
+    wide = ppc_marl.parallel_env("star_n5", n_agents=7)
+    assert wide.layout.n_slots == 6

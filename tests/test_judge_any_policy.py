@@ -30,7 +30,7 @@ from ppc_marl.task.termination import reason_name
 SCN = ppc_marl.load_scenario("default")
 N = SCN.n_agents
 T = SCN.control_period
-LAYOUT = ppc_marl.ObservationLayout(SCN.graph.max_degree)
+LAYOUT = ppc_marl.parallel_env("default").layout
 OBS_SIZE = ppc_marl.parallel_env("default").observation_space("agent_0").shape[0]
 AGENTS = [f"agent_{i}" for i in range(N)]
 CYCLES = 40  # 0.8 s episodes where the length does not matter

@@ -168,6 +168,44 @@ def test_benchmarl_trains_and_logs_the_cost(tmp_path, algorithm):
     assert list(out.rglob("checkpoint_600.pt"))
 
 
+def test_exported_benchmarl_actor_is_the_policy_and_is_judged(tmp_path):
+    """The numpy actor of --export gives BenchMARL's own deterministic action (tanh of the
+    TanhNormal's loc); ppc-marl evaluate scores the folder; the curve has a point per batch."""
+    pytest.importorskip("benchmarl", reason="the torchrl extra")
+    from tensordict import TensorDict
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from ppc_marl.evaluation.curves import read_curve
+    from ppc_marl.evaluation.policy_spec import numpy_actor
+    from ppc_marl.rl.benchmarl_run import actor_weights, run_benchmarl
+
+    export = tmp_path / "mappo_tiny"
+    res = run_benchmarl(
+        max_frames=600,
+        frames_per_batch=300,
+        envs_per_worker=3,
+        out=tmp_path / "bm",
+        export=export,
+        hyper={"experiment.on_policy_n_minibatch_iters": 2},
+    )
+    policy = res["experiment"].policy
+    obs = torch.as_tensor(np.random.default_rng(0).normal(size=(5, 4, 84)), dtype=torch.float32)
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        td = policy(TensorDict({("agents", "observation"): obs}, batch_size=[5]))
+    theirs = td["agents", "action"].numpy().reshape(-1, 6)
+    ours = numpy_actor(actor_weights(policy))(obs.numpy().reshape(-1, 84))
+    np.testing.assert_allclose(ours, theirs, atol=2e-6)
+    with np.load(export / "actor.npz") as saved:
+        np.testing.assert_array_equal(saved["w0"], actor_weights(policy)["w0"])
+    rep = ppc_marl.evaluate(str(export), "default", episodes=2, max_cycles=10)
+    assert rep.policy == "mappo_tiny" and rep.kind == "mappo"
+    steps = [r["agent_steps"] for r in read_curve(export / "learning_curve.csv")]
+    assert steps == [0, 300 * 4, 600 * 4]  # before each batch, then at the end
+    # a team the actor was not sized for is refused by name (obs size)
+    with pytest.raises(ppc_marl.PolicyError, match="mappo_tiny.*shape"):
+        ppc_marl.evaluate(str(export), "default", episodes=1, n_slots=5)
+
+
 def test_benchmarl_script_rejects_bad_arguments(tmp_path, capsys):
     pytest.importorskip("benchmarl", reason="the torchrl extra")
     from ppc_marl.rl.benchmarl_run import main

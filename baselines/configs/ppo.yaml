@@ -2,7 +2,7 @@
 # SharedPolicyVecEnv entry is one agent's local observation). Keyed by scenario.
 default:
   n_copies: 32                 # 32 teams x 4 agents = 128 entries
-  total_timesteps: 25000000    # agent-steps (about 20 min here)
+  total_timesteps: 20000000    # agent-steps (about 17 min here)
   policy_kwargs:
     net_arch: [128, 128]
     log_std_init: -2.0         # start with small forces: std 0.14 of the actuator limits

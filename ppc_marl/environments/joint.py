@@ -1,4 +1,4 @@
-"""The centralized Gymnasium view of the formation task (``ppc_marl/Formation-v1``)."""
+"""The centralized Gymnasium view of the formation task (``ppc_marl/Formation-v2``)."""
 
 from __future__ import annotations
 
@@ -13,9 +13,10 @@ __all__ = ["FormationJointEnv"]
 
 
 class FormationJointEnv(gymnasium.Env):
-    """Centralized Gymnasium view of the formation task (``ppc_marl/Formation-v1``).
+    """Centralized Gymnasium view of the formation task (``ppc_marl/Formation-v2``).
 
-    ``Formation-v1`` has the ParallelEnv's ``formation_v1`` infos (``v0``: its ``v0`` ones).
+    ``Formation-v2`` is the ParallelEnv's ``formation_v2`` (fixed-size observations;
+    ``v1``: its ``v1`` ones, ``v0``: its ``v0`` ones).
 
     Joint observation ``(N * size,)`` (agent-major concatenation of the local
     observations) to joint action ``(N * 6,)``; reward: the team mean of the agents'

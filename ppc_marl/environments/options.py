@@ -11,9 +11,12 @@ from ..scenario import FIELD_SECTION, Scenario, load_scenario
 from ..task.reward import RewardWeights
 from ..task.termination import DEFAULT_TERMINATE_ON, TERMINATION_REASONS
 
-__all__ = ["EnvOptions", "parse_env_args", "validate_seed", "RENDER_MODES"]
+__all__ = ["EnvOptions", "parse_env_args", "validate_seed", "RENDER_MODES", "DEFAULT_N_SLOTS"]
 
 RENDER_MODES = ("human", "rgb_array")
+#: Neighbour slots of an observation by default: the largest degree of any shipped
+#: scenario (``star_n5``'s hub), so one shared policy runs on every shipped team.
+DEFAULT_N_SLOTS = 4
 
 
 @dataclass(frozen=True)
@@ -28,6 +31,7 @@ class EnvOptions:
     terminate_on: tuple[str, ...]
     obs_dtype: np.dtype
     render_size: tuple[int, int]
+    n_slots: int
 
 
 _DEFAULTS = {
@@ -39,6 +43,7 @@ _DEFAULTS = {
     "terminate_on": DEFAULT_TERMINATE_ON,
     "obs_dtype": np.float32,
     "render_size": (480, 480),
+    "n_slots": None,
 }
 
 
@@ -103,6 +108,17 @@ def parse_env_args(scenario, kwargs: dict) -> tuple[Scenario, EnvOptions]:
     bad = sorted(set(term) - set(TERMINATION_REASONS))
     if bad:
         raise ValueError(f"terminate_on: unknown reason(s) {bad}; valid: {TERMINATION_REASONS}")
+    degree = scn.graph.max_degree
+    n_slots = opts["n_slots"]
+    if n_slots is None:
+        n_slots = max(DEFAULT_N_SLOTS, degree)
+    else:
+        n_slots = _positive_int("n_slots", n_slots)
+        if n_slots < degree:
+            raise ValueError(
+                f"n_slots must be >= the scenario's largest degree {degree} (an agent with "
+                f"{degree} neighbours needs {degree} slots), got {n_slots}"
+            )
     weights = opts["reward_weights"]
     if not isinstance(weights, RewardWeights):
         if weights is not None and not isinstance(weights, dict):
@@ -117,6 +133,7 @@ def parse_env_args(scenario, kwargs: dict) -> tuple[Scenario, EnvOptions]:
         term,
         dtype,
         (int(w), int(h)),
+        n_slots,
     )
 
 

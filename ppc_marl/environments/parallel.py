@@ -32,7 +32,7 @@ __all__ = ["FormationParallelEnv", "parallel_env", "env", "raw_env", "to_aec"]
 
 
 class FormationParallelEnv(ParallelEnv):
-    """Formation of N disturbed rigid bodies: a PettingZoo ``ParallelEnv`` (``formation_v1``).
+    """Formation of N disturbed rigid bodies: a PettingZoo ``ParallelEnv`` (``formation_v2``).
 
     Each agent is a 6-DOF rigid body (unknown mass and inertia, gravity, disturbances)
     that must hold desired distances and relative orientations to its initial
@@ -44,10 +44,13 @@ class FormationParallelEnv(ParallelEnv):
 
     **Observation** (``Box(-inf, inf, (size,), float32)``, named slices in
     ``env.layout``, see :mod:`ppc_marl.task.observation`): own velocity, body rates, ZYX
-    Euler angles, the first two columns of R, time; then one slot per initial neighbour
-    (padded with a mask): ``p_i - p_j``, the edge's orientation error seen from i,
-    ``d_des``, ``e_p``, ``xi_p``, ``xi_q``, the current envelopes, ``C_col``, ``C_con``.
+    Euler angles, the first two columns of R, time; then ``n_slots`` neighbour slots, one
+    per initial neighbour, the rest padded with ``mask = 0``: ``p_i - p_j``, the edge's
+    orientation error seen from i, ``d_des``, ``e_p``, ``xi_p``, ``xi_q``, the current
+    envelopes, ``C_col``, ``C_con``.
     Nothing from non-neighbours; the absolute position only with ``observe_position``.
+    The size is the same on every team whose largest degree is at most ``n_slots`` (4
+    by default: every shipped scenario), so one shared policy runs on any of them.
 
     **Action** (``Box(-1, 1, (6,), float32)``): force and body torque as fractions of
     the scenario's ``force_max`` / ``torque_max``; clipped, ``infos[a]["saturated"]``
@@ -97,6 +100,8 @@ class FormationParallelEnv(ParallelEnv):
                           "envelope")``
     ``obs_dtype``         ``np.float32`` (default) or ``np.float64``
     ``render_size``       ``(width, height)`` of ``rgb_array`` frames [px], 16-4096
+    ``n_slots``           neighbour slots of the observation (an integer >= the
+                          largest degree; default ``max(4, largest degree)``)
     any scenario field    an override, e.g. ``n_agents=6`` (validated)
     ====================  ==========================================================
 
@@ -116,11 +121,13 @@ class FormationParallelEnv(ParallelEnv):
     **Version history**: ``formation_v0``: first release. ``formation_v1``: the infos
     above (flat reward terms, a numeric termination code, per-slot arrays padded to the
     observation's slots, the same keys at reset); observations, rewards and episodes
-    are unchanged.
+    are unchanged. ``formation_v2``: the observation has ``n_slots`` = 4 neighbour slots
+    by default on every team (``v1``: the scenario's largest degree), so its size no
+    longer depends on the team; rewards and episodes are unchanged.
     """
 
     metadata = {
-        "name": "formation_v1",
+        "name": "formation_v2",
         "render_modes": ["human", "rgb_array"],
         "render_fps": 25,
         "is_parallelizable": True,
@@ -135,7 +142,7 @@ class FormationParallelEnv(ParallelEnv):
         self.max_cycles = opts.max_cycles
         self.obs_dtype = opts.obs_dtype
         self.render_size = opts.render_size
-        self.layout = ObservationLayout(scn.graph.max_degree, opts.observe_position)
+        self.layout = ObservationLayout(opts.n_slots, opts.observe_position)
         self.engine = StepEngine(
             scn,
             1,

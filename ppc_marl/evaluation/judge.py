@@ -136,7 +136,8 @@ def default_models(root: str | Path = "baselines/models") -> list[str]:
     root = Path(root)
     if not root.is_dir():
         return []
-    return sorted(str(p) for p in root.iterdir() if (p / "model.zip").is_file())
+    shipped = ("model.zip", "actor.npz")
+    return sorted(str(p) for p in root.iterdir() if any((p / f).is_file() for f in shipped))
 
 
 def find_models(root: str | Path = "baselines/models") -> tuple[list[str], Path | None]:
@@ -162,6 +163,7 @@ OUTPUT_FILES = (
     "guarantee_map.csv",
     "errors_vs_envelopes.png",
     "guarantee_map.png",
+    "learning_curves.png",
 )
 
 
@@ -333,8 +335,24 @@ def _evaluate_all(st: _Settings) -> dict:
         from ..viz.plotting import evaluation_figures
 
         evaluation_figures(summary, records, map_rows, load_scenario(scenarios[0]), out)
+        curves = _learning_curves(judged[scenarios[0]])
+        if curves:
+            from ..viz.plotting import learning_curves_figure
+
+            learning_curves_figure(curves, out / "learning_curves.png")
     result["files"] = sorted(p.name for p in out.iterdir() if p.is_file())
     return result
+
+
+def _learning_curves(judged: list) -> dict:
+    """``{policy name: learning_curve.csv rows}`` of the judged model folders that have one."""
+    from .curves import CURVE_FILE, read_curve
+
+    out = {}
+    for spec, pol in judged:
+        if isinstance(spec, (str, os.PathLike)) and (Path(spec) / CURVE_FILE).is_file():
+            out[pol.name] = read_curve(Path(spec) / CURVE_FILE)
+    return out
 
 
 def _map_markdown(map_rows: list[dict]) -> str:

@@ -13,8 +13,10 @@
   copy), an SB3 model among them; ppc_marl's own policies are used this way;
 * an object with ``act(obs_dict)`` (dict form);
 * a path to an SB3 ``.zip`` or to a run folder holding ``model.zip`` (and ``config.yaml``,
-  as ``ppc-marl train`` writes: ``algo`` ``ppo``, ``residual_ppo`` or ``sac``), or to an
-  RLlib checkpoint folder (``baselines/rllib_ppo.py``; the ``rllib`` extra);
+  as ``ppc-marl train`` writes: ``algo`` one of :data:`SB3_ALGOS`), or to an
+  RLlib checkpoint folder (``baselines/rllib_ppo.py``; the ``rllib`` extra), or to a
+  folder holding ``actor.npz`` (a BenchMARL actor exported by
+  ``baselines/benchmarl_mappo.py --export``; judged with numpy alone);
 * ``"module:function"`` or ``"path/to/file.py:function"``: the function (or class) is
   called with the scenario, with an env of it if its one parameter is named ``env`` (so
   ``ppc_marl.policies:PPCPolicy`` works), or with nothing if it takes no argument, and
@@ -41,7 +43,16 @@ import numpy as np
 from ..controllers import CONTROLLERS
 from ..policies import policy_for
 
-__all__ = ["JudgedPolicy", "PolicyError", "PolicyMismatch", "resolve_policy", "ANALYTIC"]
+__all__ = [
+    "JudgedPolicy",
+    "PolicyError",
+    "PolicyMismatch",
+    "resolve_policy",
+    "model_actor",
+    "numpy_actor",
+    "ANALYTIC",
+    "SB3_ALGOS",
+]
 
 #: Policy names resolved without loading anything.
 ANALYTIC = (*CONTROLLERS, "random")
@@ -196,6 +207,8 @@ def _from_spec(spec: str, env, name: str | None) -> JudgedPolicy:
     path = Path(spec)
     if path.is_dir() and _rllib_checkpoint(path):
         return _from_rllib(path, env, name, spec)
+    if path.is_dir() and (path / ACTOR_FILE).is_file():
+        return _from_actor_file(path, env, name, spec)
     if path.suffix == ".zip" or path.is_dir():
         return _from_model_file(path, env, name, spec)
     if ":" in spec:
@@ -206,6 +219,46 @@ def _from_spec(spec: str, env, name: str | None) -> JudgedPolicy:
         f"policy {spec!r}: not one of {list(ANALYTIC)}, not a .zip or a run folder with "
         "model.zip, and not 'module:function'"
     )
+
+
+#: A network exported as numpy arrays (``baselines/benchmarl_mappo.py --export``).
+ACTOR_FILE = "actor.npz"
+
+
+def numpy_actor(weights: dict) -> Callable:
+    """A tanh MLP ``{"w0", "b0", ...}`` whose last layer's first 6 outputs are a TanhNormal's
+    ``loc``, as a batched ``act(rows) -> tanh(loc)`` (its deterministic action on [-1, 1])."""
+    layers = [
+        (np.asarray(weights[f"w{k}"], np.float64), np.asarray(weights[f"b{k}"], np.float64))
+        for k in range(len(weights) // 2)
+    ]
+
+    def act(rows):
+        h = np.asarray(rows, np.float64)
+        for k, (w, b) in enumerate(layers):
+            h = h @ w.T + b
+            if k < len(layers) - 1:
+                h = np.tanh(h)
+        return np.tanh(h[:, :6]).astype(np.float32)
+
+    act.in_size = layers[0][0].shape[1]
+    return act
+
+
+def _from_actor_file(path: Path, env, name: str | None, spec: str) -> JudgedPolicy:
+    import yaml
+
+    with np.load(path / ACTOR_FILE) as data:
+        act = numpy_actor(dict(data))
+    cfg_file = path / "config.yaml"
+    cfg = (yaml.safe_load(cfg_file.read_text()) or {}) if cfg_file.is_file() else {}
+    label = name or cfg.get("name") or path.name
+    if act.in_size != env.layout.size:
+        raise PolicyMismatch(
+            f"policy {label!r} expects observations of shape ({act.in_size},); this scenario "
+            f"gives ({env.layout.size},) per agent"
+        )
+    return JudgedPolicy(label, cfg.get("algo", "mlp"), act, spec=spec)
 
 
 def _rllib_checkpoint(path: Path) -> bool:
@@ -268,13 +321,15 @@ def _call_factory(spec: str, env):
     return fn(env) if takes[0].name == "env" else fn(env.scenario)
 
 
+#: ``config.yaml`` ``algo`` values of ``ppc-marl train`` and the SB3 class of each model.
+SB3_ALGOS = {"ppo": "PPO", "ppo_lag": "PPO", "residual_ppo": "PPO", "dagger": "PPO", "sac": "SAC"}
+
+
 def _model_class(zip_path: Path, algo: str | None):
     import stable_baselines3 as sb3
 
-    if algo in ("ppo", "residual_ppo"):
-        return sb3.PPO
-    if algo == "sac":
-        return sb3.SAC
+    if algo in SB3_ALGOS:
+        return getattr(sb3, SB3_ALGOS[algo])
     if algo is not None:
         raise PolicyError(f"{zip_path.parent}/config.yaml: unknown algo {algo!r}")
     from stable_baselines3.common.save_util import load_from_zip_file
@@ -285,6 +340,27 @@ def _model_class(zip_path: Path, algo: str | None):
         if f".{key}." in policy_class:
             return cls
     return sb3.PPO  # ActorCriticPolicy: PPO (A2C's files load as PPO's too)
+
+
+def model_actor(model, env, label: str, algo: str | None = None, beta: float | None = None):
+    """A trained model (SB3 ``predict`` style) as a batched ``act(rows) -> actions`` on ``env``.
+
+    ``algo="residual_ppo"`` adds the model's bounded residual (``beta``) to PPC's action,
+    as training applied it. Raises :class:`PolicyMismatch` when the model's observation
+    or action size does not fit ``env``'s team.
+    """
+    n, size = env.scenario.n_agents, env.layout.size
+    act = _predict_rows(model, label, n, size)
+    if algo != "residual_ppo":
+        return act
+    from ..rl.residual import residual_action
+
+    ppc = policy_for("ppc", env)
+
+    def act_residual(rows):
+        return residual_action(ppc.predict(rows)[0], act(rows), float(beta))
+
+    return act_residual
 
 
 def _from_model_file(path: Path, env, name: str | None, spec: str) -> JudgedPolicy:
@@ -307,16 +383,5 @@ def _from_model_file(path: Path, env, name: str | None, spec: str) -> JudgedPoli
     algo = cfg.get("algo")
     model = _model_class(zip_path, algo).load(zip_path, device="cpu")
     label = name or cfg.get("name") or (folder.name if path.is_dir() else zip_path.stem)
-    n, size = env.scenario.n_agents, env.layout.size
-    act = _predict_rows(model, label, n, size)
-    if algo == "residual_ppo":
-        from ..rl.residual import residual_action
-
-        beta = float(cfg["beta"])
-        ppc = policy_for("ppc", env)
-        learned = act
-
-        def act(rows):
-            return residual_action(ppc.predict(rows)[0], learned(rows), beta)
-
+    act = model_actor(model, env, label, algo, cfg.get("beta"))
     return JudgedPolicy(label, algo or "sb3", act, spec=spec)

@@ -4,7 +4,10 @@ comparison, on VMAS ``navigation`` with the same settings).
 ``python baselines/benchmarl_mappo.py --max-frames N --out DIR [--algorithm mappo|ippo]``
 writes BenchMARL's own experiment folder (CSV logs with ``collection/agents/info/cost``,
 ``config.pkl``, checkpoints) under ``DIR`` and prints the frames per second it reached,
-training included.
+training included. With ``--export FOLDER`` it also writes the trained actor as a
+judged policy (:func:`export_actor`: ``actor.npz``, ``config.yaml``) and the run's
+``learning_curve.csv`` (judged after every collected batch, :mod:`ppc_marl.rl.curves`);
+``ppc-marl evaluate --policy FOLDER`` scores it like the SB3 models.
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ import argparse
 import time
 from pathlib import Path
 
-__all__ = ["run_benchmarl", "main"]
+__all__ = ["run_benchmarl", "export_actor", "actor_weights", "main"]
 
 #: The comparison's settings (BenchMARL's MAPPO on VMAS, on the CPU).
 ENVS_PER_WORKER = 600
@@ -35,6 +38,48 @@ def _task(task: str, scenario: str | None):
     return t
 
 
+def actor_weights(policy) -> dict:
+    """The shared actor MLP of a BenchMARL MAPPO/IPPO policy as numpy arrays.
+
+    Returns ``{"w0", "b0", "w1", "b1", ...}`` (``w`` of shape (out, in)) of the layers in
+    order; the hidden activation is tanh (BenchMARL's MLP default), the last layer's
+    first 6 outputs are the TanhNormal's ``loc``, and the deterministic action
+    (BenchMARL's ``ExplorationType.DETERMINISTIC``) is ``tanh(loc)`` on ``[-1, 1]``.
+    """
+    import re
+
+    layers = {}
+    for key, value in policy.state_dict().items():
+        m = re.search(r"mlp\.params\.(\d+)\.(weight|bias)$", key)
+        if m:
+            layers.setdefault(int(m.group(1)), {})[m.group(2)] = value.detach().cpu().numpy()
+    if not layers:
+        raise ValueError("no MLP layers found in the policy (not a BenchMARL MLP actor?)")
+    out = {}
+    for k, idx in enumerate(sorted(layers)):
+        w = layers[idx]["weight"]
+        if w.ndim == 3:  # one parameter set per agent: shared ones are identical
+            w, b = w[0], layers[idx]["bias"][0]
+        else:
+            b = layers[idx]["bias"]
+        out[f"w{k}"], out[f"b{k}"] = w.astype("float32"), b.astype("float32")
+    return out
+
+
+def export_actor(policy, folder: str | Path, meta: dict) -> Path:
+    """Write ``folder/actor.npz`` (:func:`actor_weights`) and ``folder/config.yaml``
+    (``meta`` plus ``algo``, ``activation`` and ``head``); returns the folder."""
+    import numpy as np
+    import yaml
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    np.savez(folder / "actor.npz", **actor_weights(policy))
+    cfg = {**meta, "activation": "tanh", "head": "tanh_normal_loc"}
+    (folder / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    return folder
+
+
 def run_benchmarl(
     *,
     max_frames: int,
@@ -45,8 +90,16 @@ def run_benchmarl(
     envs_per_worker: int = ENVS_PER_WORKER,
     frames_per_batch: int = FRAMES_PER_BATCH,
     seed: int = 0,
+    export: str | Path | None = None,
+    hyper: dict | None = None,
 ) -> dict:
-    """Run one BenchMARL experiment; returns its folder, frames and frames per second."""
+    """Run one BenchMARL experiment; returns it, its folder, frames and frames per second.
+
+    ``export``: a folder for the trained actor and the learning curve (formation task
+    only). ``hyper``: overrides of BenchMARL's algorithm config (e.g.
+    ``{"entropy_coef": 0.0}``) and of its experiment config (keys
+    ``experiment.NAME``, e.g. ``{"experiment.on_policy_n_minibatch_iters": 10}``).
+    """
     import torch
     from benchmarl.algorithms import IppoConfig, MappoConfig
     from benchmarl.experiment import Experiment, ExperimentConfig
@@ -71,24 +124,75 @@ def run_benchmarl(
     config.evaluation = False
     config.save_folder = str(out)
     config.checkpoint_at_end = True
+    algo_config = algorithms[algorithm].get_from_yaml()
+    for key, value in (hyper or {}).items():
+        target, name = (config, key[11:]) if key.startswith("experiment.") else (algo_config, key)
+        if not hasattr(target, name):
+            raise ValueError(f"unknown BenchMARL setting {key!r}")
+        setattr(target, name, value)
+    the_task = _task(task, scenario)
+    callbacks = []
+    if export is not None:
+        if task != "formation":
+            raise ValueError("--export needs the formation task")
+        from .. import parallel_env
+
+        scn_name = the_task.config["scenario"]
+        n_agents = parallel_env(scn_name).scenario.n_agents
+        from .benchmarl_curve import LearningCurve
+
+        callbacks.append(LearningCurve(Path(export), scn_name, n_agents))
     experiment = Experiment(
-        task=_task(task, scenario),
-        algorithm_config=algorithms[algorithm].get_from_yaml(),
+        task=the_task,
+        algorithm_config=algo_config,
         model_config=MlpConfig.get_from_yaml(),
         critic_model_config=MlpConfig.get_from_yaml(),
         seed=seed,
         config=config,
+        callbacks=callbacks,
     )
     t0 = time.perf_counter()
     experiment.run()
     seconds = time.perf_counter() - t0
     frames = experiment.total_frames
-    return {
+    result = {
+        "experiment": experiment,
         "folder": str(experiment.folder_name),
         "frames": int(frames),
         "seconds": seconds,
         "frames_per_second": frames / seconds,
     }
+    if export is not None:
+        import sys
+
+        cb = callbacks[0]
+        cb.writer.write(frames * n_agents, _numpy_actor(experiment))
+        export_actor(
+            experiment.policy,
+            export,
+            {
+                "name": Path(export).name,
+                "algo": algorithm,
+                "scenario": scn_name,
+                "seed": seed,
+                "frames": int(frames),
+                "trained_timesteps": int(frames) * n_agents,
+                "envs_per_worker": int(envs_per_worker),
+                "frames_per_batch": int(frames_per_batch),
+                "hyperparameters": dict(hyper or {}),
+                "wall_seconds": round(seconds - cb.writer.judging, 1),
+                "judging_seconds": round(cb.writer.judging, 1),
+                "benchmarl_folder": str(experiment.folder_name),
+                "command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]),
+            },
+        )
+    return result
+
+
+def _numpy_actor(experiment):
+    from ..evaluation.policy_spec import numpy_actor
+
+    return numpy_actor(actor_weights(experiment.policy))
 
 
 def main(argv=None) -> int:
@@ -106,7 +210,28 @@ def main(argv=None) -> int:
     p.add_argument("--envs-per-worker", type=int, default=ENVS_PER_WORKER)
     p.add_argument("--frames-per-batch", type=int, default=FRAMES_PER_BATCH)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--export",
+        default=None,
+        help="folder for the trained actor (actor.npz, config.yaml) and learning_curve.csv, "
+        "judged by ppc-marl evaluate --policy FOLDER",
+    )
+    p.add_argument(
+        "--set",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="BenchMARL settings, e.g. entropy_coef=0 experiment.on_policy_n_minibatch_iters=10",
+    )
     a = p.parse_args(argv)
+    hyper = {}
+    for item in a.set:
+        key, sep, text = item.partition("=")
+        if not sep:
+            p.error(f"--set expects KEY=VALUE, got {item!r}")
+        import yaml
+
+        hyper[key] = yaml.safe_load(text)
     try:
         res = run_benchmarl(
             max_frames=a.max_frames,
@@ -117,6 +242,8 @@ def main(argv=None) -> int:
             envs_per_worker=a.envs_per_worker,
             frames_per_batch=a.frames_per_batch,
             seed=a.seed,
+            export=a.export,
+            hyper=hyper,
         )
     except ModuleNotFoundError as exc:
         p.error(f"needs the torchrl extra ({exc.name} is missing): pip install 'ppc_marl[torchrl]'")

@@ -7,7 +7,7 @@ import argparse
 
 __all__ = ["ALGOS", "add_train_arguments"]
 
-ALGOS = ("ppo", "residual_ppo", "sac")
+ALGOS = ("ppo", "ppo_lag", "residual_ppo", "sac", "dagger")
 
 
 def _timesteps(text: str) -> int:

@@ -1,8 +1,24 @@
-"""stable-baselines3 baselines: PPO with parameter sharing, residual PPO on top of PPC,
-and SAC on the centralized joint view. ``baselines/train.py`` and ``ppc-marl train``.
+"""stable-baselines3 baselines, every one a single policy shared by all agents on the
+batched env (decentralized: each acts on its own local observation).
+``baselines/train.py`` and ``ppc-marl train``.
+
+=================  =================================================================
+algo               what
+=================  =================================================================
+``ppo``            PPO with parameter sharing
+``ppo_lag``        PPO-Lagrangian: the cost against a limit, a learned multiplier
+                   (:mod:`ppc_marl.rl.lagrangian`)
+``residual_ppo``   PPO on a bounded residual added to PPC's action
+                   (:mod:`ppc_marl.rl.residual`)
+``sac``            SAC with parameter sharing (off-policy, one replay buffer of every
+                   agent's transitions)
+``dagger``         DAgger: the network learns PPC's action from the local observation
+                   (:mod:`ppc_marl.rl.imitation`)
+=================  =================================================================
 
 A run writes ``runs/NAME/``: ``model.zip``, ``config.yaml`` (the resolved config, with
-the command that made it), ``monitor.csv`` (SB3 monitor: episode return and length) and
+the command that made it), ``monitor.csv`` (SB3 monitor: episode return and length),
+``learning_curve.csv`` (the policy judged periodically, :mod:`ppc_marl.rl.curves`) and
 ``checkpoints/``. Hyperparameters live in ``baselines/configs/ALGO.yaml``, keyed by
 scenario name.
 
@@ -24,6 +40,8 @@ from .options import ALGOS, add_train_arguments
 
 __all__ = ["train", "load_config", "ALGOS", "main", "run_from_args"]
 _ENV_KEYS = ("n_copies", "max_cycles", "reward_weights", "team_reward", "terminate_on")
+# config keys that are not SB3 arguments: the env's, the run's and each algorithm's own
+_LAGRANGE_KEYS = ("cost_limit", "lr_lambda", "lambda_init")
 
 
 def load_config(algo: str, scenario: str, config_dir: str | Path = "baselines/configs") -> dict:
@@ -79,18 +97,14 @@ def make_train_env(
     algo: str, scenario: str, cfg: dict, seed: int, run_dir: Path, append: bool = False
 ):
     """The training environment of ``algo`` with a monitor CSV in ``run_dir`` (``append``:
-    continue an existing monitor file)."""
-    from stable_baselines3.common.monitor import Monitor, ResultsWriter
+    continue an existing monitor file): the shared batched env, inside ``VecMonitor``
+    (which logs the true reward), inside the algorithm's wrapper if it has one."""
+    from stable_baselines3.common.monitor import ResultsWriter
     from stable_baselines3.common.vec_env import VecMonitor
 
-    env_kw = {k: cfg[k] for k in _ENV_KEYS if k in cfg and k != "n_copies"}
-    if algo == "sac":
-        from ..environments.joint import FormationJointEnv
-
-        env = FormationJointEnv(scenario, **env_kw)
-        return Monitor(env, str(run_dir / "monitor.csv"), override_existing=not append)
     from .vec_env import SharedPolicyVecEnv
 
+    env_kw = {k: cfg[k] for k in _ENV_KEYS if k in cfg and k != "n_copies"}
     venv = SharedPolicyVecEnv(scenario, n_copies=int(cfg.get("n_copies", 32)), seed=seed, **env_kw)
     venv = VecMonitor(venv)
     # VecMonitor has no append mode: its writer, made as VecMonitor makes it, but appending
@@ -103,6 +117,10 @@ def make_train_env(
         from .residual import ResidualVecEnv
 
         venv = ResidualVecEnv(venv, beta=float(cfg["beta"]))
+    if algo == "ppo_lag":
+        from .lagrangian import LagrangianVecEnv
+
+        venv = LagrangianVecEnv(venv, **{k: float(cfg[k]) for k in _LAGRANGE_KEYS if k in cfg})
     return venv
 
 
@@ -139,6 +157,47 @@ def _plan_run(
     return cfg, run_dir, append
 
 
+def _model(algo: str, env, cfg: dict, seed: int, resume):
+    from stable_baselines3 import PPO, SAC
+
+    cls = SAC if algo == "sac" else PPO
+    if resume is not None:
+        return cls.load(resume, env=env, device="cpu")
+    hyper = {} if algo == "dagger" else dict(cfg.get("hyperparameters", {}))
+    return cls(
+        "MlpPolicy",
+        env,
+        seed=seed,
+        device="cpu",
+        verbose=0,
+        policy_kwargs=dict(cfg.get("policy_kwargs", {})),
+        **hyper,
+    )
+
+
+def _learn(algo, model, env, cfg, remaining, callbacks, curve) -> None:
+    """Train ``model`` for ``remaining`` more agent-steps (DAgger: its own loop)."""
+    if algo != "dagger":
+        fresh = model.num_timesteps == 0
+        model.learn(total_timesteps=remaining, callback=callbacks, reset_num_timesteps=fresh)
+        return
+    from .imitation import DaggerSettings, dagger
+
+    for cb in callbacks:  # the SB3 callbacks' hooks, around DAgger's iterations
+        cb.init_callback(model)
+        cb.on_training_start(locals(), globals())
+
+    def after_iteration(m):  # an iteration is a rollout, then its fit
+        for cb in callbacks:
+            cb.on_step()
+            cb.on_rollout_end()
+
+    settings = DaggerSettings.from_dict(dict(cfg.get("hyperparameters", {})))
+    dagger(model, env, remaining, settings, on_iteration=after_iteration)
+    for cb in callbacks:
+        cb.on_training_end()
+
+
 def train(
     algo: str,
     scenario: str = "default",
@@ -158,54 +217,58 @@ def train(
     )
     cfg.update(overrides or {})
     import yaml
-    from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import CheckpointCallback
+
+    from ..environments.parallel import FormationParallelEnv
+    from ..evaluation.curves import CurveWriter
+    from ..evaluation.policy_spec import model_actor
+    from .curves import curve_callback
 
     _set_threads()
     name = run_dir.name
     run_dir.mkdir(parents=True, exist_ok=True)
+    previous = {}
+    if append and (run_dir / "config.yaml").is_file():
+        previous = yaml.safe_load((run_dir / "config.yaml").read_text()) or {}
+        if "multiplier" in previous:  # PPO-Lagrangian goes on from its last multiplier
+            cfg["lambda_init"] = previous["multiplier"]
     env = make_train_env(algo, scenario, cfg, seed, run_dir, append=append)
-    hyper = dict(cfg.get("hyperparameters", {}))
-    policy_kwargs = dict(cfg.get("policy_kwargs", {}))
-    cls = SAC if algo == "sac" else PPO
-    if resume is not None:
-        model = cls.load(resume, env=env, device="cpu")
-    else:
-        model = cls(
-            "MlpPolicy",
-            env,
-            seed=seed,
-            device="cpu",
-            verbose=0,
-            policy_kwargs=policy_kwargs,
-            **hyper,
-        )
+    model = _model(algo, env, cfg, seed, resume)
     total = int(cfg["total_timesteps"])
     remaining = max(total - int(model.num_timesteps), 0)
     n_envs = max(getattr(env, "num_envs", 1), 1)
+    judge_env = FormationParallelEnv(scenario)
+    curve = CurveWriter(run_dir, scenario, int(cfg.get("curve_episodes", 20)), append=append)
+    every = int(cfg.get("curve_every", max(total // 20, 1)))
+    multiplier = getattr(env, "multiplier", None)
     callbacks = [
         CheckpointCallback(
             save_freq=max(total // 10 // n_envs, 1),
             save_path=str(run_dir / "checkpoints"),
             name_prefix="model",
-        )
+        ),
+        curve_callback(
+            curve,
+            every,
+            lambda m: model_actor(m, judge_env, name, algo, cfg.get("beta")),
+            (lambda: env.multiplier) if multiplier is not None else None,
+        ),
     ]
+    if algo == "ppo_lag":  # before the curve's: a point records the updated multiplier
+        from .lagrangian import multiplier_callback
+
+        callbacks.insert(1, multiplier_callback(env))
     if progress:
         callbacks.append(_progress_callback(total))
     t0 = time.perf_counter()
     interrupted = False
     try:
         if remaining > 0:
-            model.learn(
-                total_timesteps=remaining, callback=callbacks, reset_num_timesteps=resume is None
-            )
+            _learn(algo, model, env, cfg, remaining, callbacks, curve)
     except KeyboardInterrupt:
         interrupted = True
-    wall = time.perf_counter() - t0
+    wall = time.perf_counter() - t0 - curve.judging
     model.save(run_dir / "model.zip")
-    previous = {}
-    if append and (run_dir / "config.yaml").is_file():
-        previous = yaml.safe_load((run_dir / "config.yaml").read_text()) or {}
     resolved = {
         "name": name,
         "algo": algo,
@@ -214,9 +277,12 @@ def train(
         **cfg,
         "trained_timesteps": int(model.num_timesteps),
         "wall_seconds": round(wall + float(previous.get("wall_seconds", 0.0)), 1),
+        "judging_seconds": round(curve.judging + float(previous.get("judging_seconds", 0.0)), 1),
         "command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]),
         "interrupted": interrupted,
     }
+    if multiplier is not None:
+        resolved["multiplier"] = float(env.multiplier)
     (run_dir / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
     if interrupted:
         print(

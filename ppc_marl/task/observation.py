@@ -19,9 +19,9 @@ name           size   meaning
 ``position``   3      own absolute position [m] (only with ``observe_position=True``)
 =============  =====  ===========================================================
 
-Then ``n_slots`` neighbour slots (the largest degree of the scenario's tree), in the
-agent's incident-edge order, each with ``SLOT_FIELDS``; unused slots are all zero
-(``mask = 0``):
+Then ``n_slots`` neighbour slots (the env's ``n_slots``: 4 by default, at least the
+largest degree of the scenario's tree), in the agent's incident-edge order, each with
+``SLOT_FIELDS``; unused slots are all zero (``mask = 0``):
 
 =============  =====  ===========================================================
 ``mask``       1      1 for a neighbour, 0 for padding
@@ -132,7 +132,7 @@ class ObservationLayout:
     Parameters
     ----------
     n_slots : int
-        Neighbour slots (the scenario's largest degree).
+        Neighbour slots (at least the scenario's largest degree).
     observe_position : bool
         Whether the own absolute position is part of the observation.
     """

@@ -203,42 +203,79 @@ def evaluation_figures(summary: dict, records: dict, map_rows: list, scenario, o
         made.append(out / f"satisfaction_{scn_name}.png")
         fig.savefig(made[-1], dpi=100)
         plt.close(fig)
-    pols = list(dict.fromkeys(r["policy"] for r in map_rows))
-    if pols:
-        fig, axes = plt.subplots(1, len(pols), figsize=(3.4 * len(pols) + 1.2, 3.6), squeeze=False)
-        for ax, pol in zip(axes[0], pols, strict=True):
-            mine = [r for r in map_rows if r["policy"] == pol]
-            periods = sorted({r["control_period"] for r in mine})
-            scales = sorted({r["disturbance_scale"] for r in mine})
-            grid = np.array(
-                [
-                    [
-                        next(
-                            r["violation_rate"]
-                            for r in mine
-                            if r["control_period"] == t and r["disturbance_scale"] == s
-                        )
-                        for s in scales
-                    ]
-                    for t in periods
-                ]
-            )
-            im = ax.imshow(grid, vmin=0, vmax=1, cmap="RdYlGn_r", origin="lower", aspect="auto")
-            ax.set_xticks(range(len(scales)), [f"{s:g}" for s in scales])
-            ax.set_yticks(range(len(periods)), [f"{t * 1000:g}" for t in periods])
-            ax.set_xlabel("disturbance scale")
-            if ax is axes[0, 0]:
-                ax.set_ylabel("control period [ms]")
-            ax.set_title(pol, fontsize=9)
-            for i in range(len(periods)):
-                for j in range(len(scales)):
-                    ax.text(j, i, f"{grid[i, j]:.2f}", ha="center", va="center", fontsize=8)
-        fig.colorbar(im, ax=axes[0].tolist(), label="violation rate")
-        fig.suptitle("Guarantee map: fraction of episodes that left an envelope")
-        made.append(out / "guarantee_map.png")
-        fig.savefig(made[-1], dpi=100)
-        plt.close(fig)
+    if map_rows:
+        made.append(guarantee_map_figure(map_rows, out / "guarantee_map.png"))
     return made
+
+
+def guarantee_map_figure(map_rows: list, path) -> Path:
+    """One heat map per policy (control period x disturbance scale, the violation rate
+    written in each cell), up to four to a row, labels inside the picture."""
+    pols = list(dict.fromkeys(r["policy"] for r in map_rows))
+    ncols = min(4, len(pols))
+    nrows = -(-len(pols) // ncols)
+    fig, axes = plt.subplots(
+        nrows,
+        ncols,
+        figsize=(3.3 * ncols + 1.0, 3.0 * nrows + 0.6),
+        squeeze=False,
+        layout="constrained",
+    )
+    for ax in axes.flat[len(pols) :]:
+        fig.delaxes(ax)
+    for ax, pol in zip(axes.flat, pols, strict=False):  # more axes than policies
+        mine = [r for r in map_rows if r["policy"] == pol]
+        periods = sorted({r["control_period"] for r in mine})
+        scales = sorted({r["disturbance_scale"] for r in mine})
+        rate = {(r["control_period"], r["disturbance_scale"]): r["violation_rate"] for r in mine}
+        grid = np.array([[rate.get((t, s), np.nan) for s in scales] for t in periods])
+        im = ax.imshow(grid, vmin=0, vmax=1, cmap="RdYlGn_r", origin="lower", aspect="auto")
+        ax.set_xticks(range(len(scales)), [f"{s:g}" for s in scales])
+        ax.set_yticks(range(len(periods)), [f"{t * 1000:g}" for t in periods])
+        ax.set_xlabel("disturbance scale")
+        ax.set_ylabel("control period [ms]")
+        ax.set_title(pol, fontsize=10)
+        for i in range(len(periods)):
+            for j in range(len(scales)):
+                ax.text(j, i, f"{grid[i, j]:.2f}", ha="center", va="center", fontsize=8)
+    fig.colorbar(im, ax=axes.flat[: len(pols)], label="violation rate", shrink=0.9)
+    fig.suptitle("Guarantee map: fraction of episodes that left an envelope")
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return Path(path)
+
+
+def learning_curves_figure(curves: dict, path) -> Path:
+    """Learning curves (``{name: rows of learning_curve.csv}``): held fraction, mean cost
+    and return, against agent-steps (top row) and wall time (bottom row)."""
+    panels = (("held", "held fraction"), ("cost", "mean cost per episode"), ("return", "return"))
+    fig, axes = plt.subplots(2, 3, figsize=(13, 6.4), layout="constrained")
+    for name, rows in curves.items():
+        if not rows:
+            continue
+        steps = np.array([r["agent_steps"] for r in rows])
+        wall = np.array([r["wall_s"] for r in rows]) / 60.0
+        for col, (key, _) in enumerate(panels):
+            y = np.array([r[key] for r in rows])
+            axes[0, col].plot(steps, y, marker=".", lw=1.2, label=name)
+            axes[1, col].plot(wall, y, marker=".", lw=1.2, label=name)
+    for col, (key, label) in enumerate(panels):
+        for row, xlabel in ((0, "agent-steps"), (1, "wall time [min]")):
+            ax = axes[row, col]
+            ax.set_xlabel(xlabel)
+            ax.set_ylabel(label)
+            ax.grid(alpha=0.3)
+            if key == "held":
+                ax.set_ylim(-0.03, 1.03)
+            if key == "cost":
+                ax.set_yscale("symlog", linthresh=0.1)
+            if row == 0:
+                ax.set_xscale("symlog", linthresh=1e5)
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle("Learning curves (the policy judged on 20 seeded episodes per point)")
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return Path(path)
 
 
 def episode_errors_figure(report, path, edges=None):

@@ -1,0 +1,102 @@
+"""PPO-Lagrangian on the shared batched env: the safety cost against a limit, with a
+learned multiplier.
+
+The constrained problem is ``max J_r  s.t.  J_c <= d``, with ``J_c`` the expected cost
+per episode of one agent (``infos["cost"]``, summed over its steps) and ``d`` the
+``cost_limit`` (0 by default: no envelope left, no collision, no lost link). Its
+Lagrangian ``J_r - lambda (J_c - d)`` is optimized by PPO on the penalized reward
+``(r - lambda c) / (1 + lambda)`` (the ``1 / (1 + lambda)`` keeps the reward's scale as
+``lambda`` grows), one critic on that reward, while ``lambda >= 0`` ascends the dual by
+projected gradient steps after every rollout::
+
+    lambda <- max(0, lambda + lr_lambda * (J_c_hat - d))
+
+``J_c_hat`` is the rollout's mean cost per agent-step times the episode length
+(``max_cycles``): every step of the rollout counts, so the estimate needs no finished
+episode. (A second critic for the cost, as in Safety Gym's PPO-Lagrangian, is the
+variant not built here; see the README's baselines.)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvWrapper
+
+__all__ = ["LagrangianVecEnv", "multiplier_callback"]
+
+
+def _base(venv):
+    while hasattr(venv, "venv"):
+        venv = venv.venv
+    return venv
+
+
+class LagrangianVecEnv(VecEnvWrapper):
+    """A :class:`SharedPolicyVecEnv` with reward ``(r - lambda c) / (1 + lambda)``.
+
+    Parameters
+    ----------
+    venv : SharedPolicyVecEnv (possibly inside VecMonitor, which then logs the true reward)
+    cost_limit : float
+        ``d``: allowed cost per episode per agent (>= 0).
+    lr_lambda : float
+        Step size of the multiplier's ascent (> 0).
+    lambda_init : float
+        The multiplier at the start (>= 0).
+    """
+
+    def __init__(self, venv, cost_limit=0.0, lr_lambda=0.05, lambda_init=0.0):
+        for name, v, low in (
+            ("cost_limit", cost_limit, 0.0),
+            ("lambda_init", lambda_init, 0.0),
+            ("lr_lambda", lr_lambda, 0.0),
+        ):
+            if not np.isfinite(float(v)) or float(v) < low or (name == "lr_lambda" and v <= 0):
+                raise ValueError(f"{name} must be a finite number >= {low}, got {v!r}")
+        super().__init__(venv)
+        self.cost_limit = float(cost_limit)
+        self.lr_lambda = float(lr_lambda)
+        self.multiplier = float(lambda_init)
+        self._env = _base(venv)
+        self._cost_sum = 0.0
+        self._count = 0
+
+    def reset(self):
+        return self.venv.reset()
+
+    def step_wait(self):
+        obs, rew, done, infos = self.venv.step_wait()
+        cost = self._env.last_costs.reshape(-1)
+        self._cost_sum += float(cost.sum())
+        self._count += cost.size
+        lam = self.multiplier
+        return obs, ((rew - lam * cost) / (1.0 + lam)).astype(np.float32), done, infos
+
+    def episode_cost_estimate(self) -> float:
+        """``J_c_hat`` since the last update: mean cost per agent-step times ``max_cycles``."""
+        if self._count == 0:
+            return 0.0
+        return self._cost_sum / self._count * self._env.max_cycles
+
+    def update_multiplier(self) -> float:
+        """One projected ascent step on ``lambda``; returns the ``J_c_hat`` it used."""
+        jc = self.episode_cost_estimate()
+        self.multiplier = max(0.0, self.multiplier + self.lr_lambda * (jc - self.cost_limit))
+        self._cost_sum, self._count = 0.0, 0
+        return jc
+
+
+def multiplier_callback(env: LagrangianVecEnv):
+    """An SB3 callback: the dual step after every rollout, logged as ``lagrangian/*``."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Multiplier(BaseCallback):
+        def _on_step(self) -> bool:
+            return True
+
+        def _on_rollout_end(self) -> None:
+            jc = env.update_multiplier()
+            self.logger.record("lagrangian/episode_cost", jc)
+            self.logger.record("lagrangian/multiplier", env.multiplier)
+
+    return Multiplier()
