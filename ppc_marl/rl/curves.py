@@ -1,6 +1,5 @@
 """The learning curve of an SB3 run: :class:`~ppc_marl.evaluation.curves.CurveWriter`
-called from a callback (on-policy models at the end of a rollout, off-policy ones on
-any step) every ``every`` agent-steps, at the start and at the end."""
+called from a callback every ``every`` agent-steps, at the start and at the end."""
 
 from __future__ import annotations
 
@@ -19,10 +18,15 @@ def curve_callback(writer: CurveWriter, every: int, actor: Callable, extra=None)
     from stable_baselines3.common.callbacks import BaseCallback
 
     class LearningCurve(BaseCallback):
-        # on-policy models change only between rollouts: judged at a rollout's end
+        # a point is the policy trained on num_timesteps agent-steps: an on-policy model
+        # is judged as a rollout starts (after the previous update), an off-policy one on
+        # any step, and both once more at the end
+        last = -1
+
         def _point(self) -> None:
             value = extra() if extra is not None else float("nan")
             writer.write(self.model.num_timesteps, actor(self.model), value)
+            self.last = self.model.num_timesteps
             self.next = (self.model.num_timesteps // every + 1) * every
 
         def _due(self) -> None:
@@ -38,12 +42,12 @@ def curve_callback(writer: CurveWriter, every: int, actor: Callable, extra=None)
                 self._due()
             return True
 
-        def _on_rollout_end(self) -> None:
+        def _on_rollout_start(self) -> None:
             if self.on_policy:
                 self._due()
 
         def _on_training_end(self) -> None:
-            if self.model.num_timesteps > self.next - every:
+            if self.model.num_timesteps > self.last:
                 self._point()
 
     return LearningCurve()

@@ -187,10 +187,10 @@ def _learn(algo, model, env, cfg, remaining, callbacks, curve) -> None:
         cb.init_callback(model)
         cb.on_training_start(locals(), globals())
 
-    def after_iteration(m):  # an iteration is a rollout, then its fit
+    def after_iteration(m):  # an iteration is a rollout and its fit: the next one starts
         for cb in callbacks:
             cb.on_step()
-            cb.on_rollout_end()
+            cb.on_rollout_start()
 
     settings = DaggerSettings.from_dict(dict(cfg.get("hyperparameters", {})))
     dagger(model, env, remaining, settings, on_iteration=after_iteration)
@@ -254,10 +254,10 @@ def train(
             (lambda: env.multiplier) if multiplier is not None else None,
         ),
     ]
-    if algo == "ppo_lag":  # before the curve's: a point records the updated multiplier
+    if algo == "ppo_lag":
         from .lagrangian import multiplier_callback
 
-        callbacks.insert(1, multiplier_callback(env))
+        callbacks.append(multiplier_callback(env))
     if progress:
         callbacks.append(_progress_callback(total))
     t0 = time.perf_counter()
