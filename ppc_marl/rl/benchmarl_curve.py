@@ -15,18 +15,23 @@ __all__ = ["LearningCurve"]
 
 
 class LearningCurve(Callback):
-    """Judge the actor after every collected batch into ``folder/learning_curve.csv``.
+    """Judge the actor into ``folder/learning_curve.csv`` before the first batch, then
+    before a batch whenever ``every`` more agent-steps have been collected.
 
     Agent-steps are frames times ``n_agents`` (a frame is one step of one copy).
     """
 
-    def __init__(self, folder: Path, scenario: str, n_agents: int):
+    def __init__(self, folder: Path, scenario: str, n_agents: int, every: int):
         super().__init__()
         self.writer = CurveWriter(folder, scenario)
         self.n_agents = int(n_agents)
+        self.every = max(int(every), 1)
         self.frames = 0
+        self.next = 0
 
     def on_batch_collected(self, batch) -> None:
-        act = numpy_actor(actor_weights(self.experiment.policy))
-        self.writer.write(self.frames * self.n_agents, act)
+        steps = self.frames * self.n_agents
+        if steps >= self.next:
+            self.writer.write(steps, numpy_actor(actor_weights(self.experiment.policy)))
+            self.next = (steps // self.every + 1) * self.every
         self.frames += int(batch.batch_size.numel())

@@ -6,7 +6,7 @@ writes BenchMARL's own experiment folder (CSV logs with ``collection/agents/info
 ``config.pkl``, checkpoints) under ``DIR`` and prints the frames per second it reached,
 training included. With ``--export FOLDER`` it also writes the trained actor as a
 judged policy (:func:`export_actor`: ``actor.npz``, ``config.yaml``) and the run's
-``learning_curve.csv`` (judged after every collected batch, :mod:`ppc_marl.rl.curves`);
+``learning_curve.csv`` (judged 20 times over the run, :mod:`ppc_marl.evaluation.curves`);
 ``ppc-marl evaluate --policy FOLDER`` scores it like the SB3 models.
 """
 
@@ -141,7 +141,8 @@ def run_benchmarl(
         n_agents = parallel_env(scn_name).scenario.n_agents
         from .benchmarl_curve import LearningCurve
 
-        callbacks.append(LearningCurve(Path(export), scn_name, n_agents))
+        every = max_frames * n_agents // 20
+        callbacks.append(LearningCurve(Path(export), scn_name, n_agents, every))
     experiment = Experiment(
         task=the_task,
         algorithm_config=algo_config,

@@ -61,10 +61,14 @@ def load_config(algo: str, scenario: str, config_dir: str | Path = "baselines/co
 
 
 def _set_threads() -> None:
+    """Torch threads: ``$PPC_MARL_TORCH_THREADS``, else two (or the cores, if fewer).
+
+    Two runs side by side on two cores want one each (oversubscribed threads spin)."""
     import torch
 
-    n = max(1, min(2, os.cpu_count() or 1))
-    torch.set_num_threads(n)
+    n = os.environ.get("PPC_MARL_TORCH_THREADS")
+    n = int(n) if n else max(1, min(2, os.cpu_count() or 1))
+    torch.set_num_threads(max(1, n))
 
 
 def _progress_callback(total: int):
