@@ -35,7 +35,14 @@ REPO = Path(__file__).resolve().parents[1]
 CONFIGS = REPO / "baselines" / "configs"
 N = 4  # agents in `default`
 CYCLES = 20  # episode length of the tiny training runs
-BUDGET = {"ppo": 512, "ppo_lag": 512, "residual_ppo": 512, "sac": 300, "dagger": 240}
+BUDGET = {
+    "ppo": 512,
+    "ppo_lag": 512,
+    "residual_ppo": 512,
+    "sac": 300,
+    "sacfd": 300,
+    "dagger": 240,
+}
 _CURVE = {"curve_episodes": 2, "curve_every": 256}  # learning-curve points: cheap ones
 _PPO_SMALL = {
     "n_copies": 2,
@@ -53,6 +60,14 @@ OVERRIDES = {
         "max_cycles": CYCLES,
         "policy_kwargs": {"net_arch": [32, 32]},
         "hyperparameters": {"learning_starts": 50, "batch_size": 32, "buffer_size": 1000},
+        **_CURVE,
+    },
+    "sacfd": {
+        "n_copies": 2,
+        "max_cycles": CYCLES,
+        "demo_steps": 30,  # 240 transitions of PPC
+        "policy_kwargs": {"net_arch": [32, 32]},
+        "hyperparameters": {"learning_starts": 0, "batch_size": 32, "buffer_size": 1000},
         **_CURVE,
     },
     "dagger": {
@@ -130,7 +145,7 @@ def test_tiny_training_run_writes_model_config_and_monitor(runs, algo):
     # the saved model loads with SB3 and acts in the action space
     from stable_baselines3 import PPO, SAC
 
-    model = (SAC if algo == "sac" else PPO).load(run / "model.zip", device="cpu")
+    model = (SAC if algo.startswith("sac") else PPO).load(run / "model.zip", device="cpu")
     assert model.num_timesteps == cfg["trained_timesteps"]
 
 
@@ -195,6 +210,51 @@ def test_lagrangian_penalty_and_dual_step_by_hand():
     for bad in ({"cost_limit": -1.0}, {"lr_lambda": 0.0}, {"lambda_init": float("nan")}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             LagrangianVecEnv(SharedPolicyVecEnv("default"), **bad)
+
+
+def test_sacfd_batches_mix_demonstrations_and_its_own_transitions():
+    """Every batch takes demo_fraction of its rows from PPC's transitions, whose actions
+    are PPC's on the stored observations and whose next observations follow them."""
+    from stable_baselines3.common.buffers import ReplayBuffer
+
+    from ppc_marl.policies import PPCPolicy
+    from ppc_marl.rl.sacfd import MixedReplayBuffer, SACfD, collect_demonstrations
+
+    venv = SharedPolicyVecEnv("default", n_copies=2, seed=3, max_cycles=15)
+    demos = collect_demonstrations(venv, 40)  # episodes of 15 steps: ends included
+    assert demos.full and demos.actions.shape == (40, 8, 6)
+    # replayed in order, PPC's action on each stored observation is the stored action
+    replay = SharedPolicyVecEnv("default", n_copies=2, seed=3, max_cycles=15)
+    expert, obs = PPCPolicy(replay), replay.reset()
+    for t in range(40):
+        np.testing.assert_array_equal(demos.observations[t], obs)
+        want = np.clip(expert.predict(obs)[0], -1, 1)
+        np.testing.assert_allclose(demos.actions[t], want, rtol=1e-6)
+        obs, _, done, infos = replay.step(want)
+        for i in np.flatnonzero(done):  # the stored next observation is the episode's last
+            np.testing.assert_array_equal(
+                demos.next_observations[t, i], infos[i]["terminal_observation"]
+            )
+    model = SACfD(
+        "MlpPolicy", venv, demos=demos, demo_fraction=0.25, buffer_size=100, learning_starts=0
+    )
+    assert isinstance(model.replay_buffer, MixedReplayBuffer)
+    own = np.full(venv.observation_space.shape, 7.0, np.float32)  # a marked transition
+    for _ in range(5):
+        model.replay_buffer.add(
+            own[None].repeat(8, 0),
+            own[None].repeat(8, 0),
+            np.zeros((8, 6)),
+            np.zeros(8),
+            np.zeros(8),
+            [{}] * 8,
+        )
+    batch = model.replay_buffer.sample(40)
+    marked = (batch.observations == 7.0).all(dim=1).numpy()
+    assert marked.sum() == 30 and not marked[30:].any()  # 10 of 40 rows are demonstrations
+    assert isinstance(demos, ReplayBuffer)
+    with pytest.raises(ValueError, match="demo_fraction"):
+        SACfD("MlpPolicy", venv, demos=demos, demo_fraction=1.0)
 
 
 def test_dagger_fits_ppc_on_the_states_it_visits(tmp_path):

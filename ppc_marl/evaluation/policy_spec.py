@@ -322,7 +322,14 @@ def _call_factory(spec: str, env):
 
 
 #: ``config.yaml`` ``algo`` values of ``ppc-marl train`` and the SB3 class of each model.
-SB3_ALGOS = {"ppo": "PPO", "ppo_lag": "PPO", "residual_ppo": "PPO", "dagger": "PPO", "sac": "SAC"}
+SB3_ALGOS = {
+    "ppo": "PPO",
+    "ppo_lag": "PPO",
+    "residual_ppo": "PPO",
+    "dagger": "PPO",
+    "sac": "SAC",
+    "sacfd": "SAC",
+}
 
 
 def _model_class(zip_path: Path, algo: str | None):

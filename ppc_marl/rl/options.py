@@ -7,7 +7,7 @@ import argparse
 
 __all__ = ["ALGOS", "add_train_arguments"]
 
-ALGOS = ("ppo", "ppo_lag", "residual_ppo", "sac", "dagger")
+ALGOS = ("ppo", "ppo_lag", "residual_ppo", "sac", "sacfd", "dagger")
 
 
 def _timesteps(text: str) -> int:

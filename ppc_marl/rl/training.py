@@ -12,6 +12,8 @@ algo               what
                    (:mod:`ppc_marl.rl.residual`)
 ``sac``            SAC with parameter sharing (off-policy, one replay buffer of every
                    agent's transitions)
+``sacfd``          SAC from PPC's demonstrations (a second buffer mixed into every
+                   batch, a behaviour-cloning actor step; :mod:`ppc_marl.rl.sacfd`)
 ``dagger``         DAgger: the network learns PPC's action from the local observation
                    (:mod:`ppc_marl.rl.imitation`)
 =================  =================================================================
@@ -42,6 +44,7 @@ __all__ = ["train", "load_config", "ALGOS", "main", "run_from_args"]
 _ENV_KEYS = ("n_copies", "max_cycles", "reward_weights", "team_reward", "terminate_on")
 # config keys that are not SB3 arguments: the env's, the run's and each algorithm's own
 _LAGRANGE_KEYS = ("cost_limit", "lr_lambda", "lambda_init")
+_DEMO_KEYS = ("demo_steps", "demo_fraction", "bc_weight")
 
 
 def load_config(algo: str, scenario: str, config_dir: str | Path = "baselines/configs") -> dict:
@@ -161,12 +164,34 @@ def _plan_run(
     return cfg, run_dir, append
 
 
-def _model(algo: str, env, cfg: dict, seed: int, resume):
+def _demonstrations(scenario: str, cfg: dict, seed: int):
+    """SACfD's demonstrations: PPC on a batched env of its own (seeds away from training's)."""
+    from .sacfd import collect_demonstrations
+    from .vec_env import SharedPolicyVecEnv
+
+    env_kw = {k: cfg[k] for k in _ENV_KEYS if k in cfg and k != "n_copies"}
+    n = int(cfg.get("n_copies", 32))
+    venv = SharedPolicyVecEnv(scenario, n_copies=n, seed=seed + 1_000_000, **env_kw)
+    return collect_demonstrations(venv, int(cfg["demo_steps"]))
+
+
+def _model(algo: str, env, cfg: dict, seed: int, resume, scenario: str):
     from stable_baselines3 import PPO, SAC
 
-    cls = SAC if algo == "sac" else PPO
+    from .sacfd import SACfD
+
+    cls = {"sac": SAC, "sacfd": SACfD}.get(algo, PPO)
+    extra = {}
+    if algo == "sacfd":
+        extra = {k: float(cfg[k]) for k in _DEMO_KEYS[1:] if k in cfg}
+        extra["demos"] = _demonstrations(scenario, cfg, seed)
     if resume is not None:
-        return cls.load(resume, env=env, device="cpu")
+        model = cls.load(resume, env=env, device="cpu")
+        for k, v in extra.items():
+            setattr(model, k, v)
+        if algo == "sacfd":
+            model._attach()
+        return model
     hyper = {} if algo == "dagger" else dict(cfg.get("hyperparameters", {}))
     return cls(
         "MlpPolicy",
@@ -176,6 +201,7 @@ def _model(algo: str, env, cfg: dict, seed: int, resume):
         verbose=0,
         policy_kwargs=dict(cfg.get("policy_kwargs", {})),
         **hyper,
+        **extra,
     )
 
 
@@ -237,7 +263,7 @@ def train(
         if "multiplier" in previous:  # PPO-Lagrangian goes on from its last multiplier
             cfg["lambda_init"] = previous["multiplier"]
     env = make_train_env(algo, scenario, cfg, seed, run_dir, append=append)
-    model = _model(algo, env, cfg, seed, resume)
+    model = _model(algo, env, cfg, seed, resume, scenario)
     total = int(cfg["total_timesteps"])
     remaining = max(total - int(model.num_timesteps), 0)
     n_envs = max(getattr(env, "num_envs", 1), 1)
