@@ -5,18 +5,20 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 from benchmarl.experiment.callback import Callback
 
 from ..evaluation.curves import CurveWriter
-from ..evaluation.policy_spec import numpy_actor
+from ..evaluation.policy_spec import ACTOR_FILE, numpy_actor
 from .benchmarl_run import actor_weights
 
 __all__ = ["LearningCurve"]
 
 
 class LearningCurve(Callback):
-    """Judge the actor into ``folder/learning_curve.csv`` before the first batch, then
-    before a batch whenever ``every`` more agent-steps have been collected.
+    """Judge the actor into ``folder/learning_curve.csv`` (and keep it as
+    ``folder/actor.npz``) before the first batch, then before a batch whenever ``every``
+    more agent-steps have been collected.
 
     Agent-steps are frames times ``n_agents`` (a frame is one step of one copy).
     """
@@ -32,6 +34,9 @@ class LearningCurve(Callback):
     def on_batch_collected(self, batch) -> None:
         steps = self.frames * self.n_agents
         if steps >= self.next:
-            self.writer.write(steps, numpy_actor(actor_weights(self.experiment.policy)))
+            weights = actor_weights(self.experiment.policy)
+            self.writer.write(steps, numpy_actor(weights))
+            # the judged actor is kept too: a run stopped early still leaves its last one
+            np.savez(self.writer.path.parent / ACTOR_FILE, **weights)
             self.next = (steps // self.every + 1) * self.every
         self.frames += int(batch.batch_size.numel())

@@ -3,7 +3,7 @@ algo: ppo
 scenario: default
 seed: 0
 n_copies: 32
-total_timesteps: 25000000
+total_timesteps: 20000000
 policy_kwargs:
   net_arch:
   - 128
@@ -19,6 +19,9 @@ hyperparameters:
   clip_range: 0.2
   ent_coef: 0.0
   max_grad_norm: 0.5
-trained_timesteps: 25001984
-wall_seconds: 1271.1
-command: train.py ppo --name ppo_default --runs runs --no-progress
+trained_timesteps: 20021248
+wall_seconds: 486.3
+judging_seconds: 12.8
+command: train.py ppo --name ppo_default --configs /tmp/train_src/baselines/configs
+  --runs runs --no-progress --overwrite
+interrupted: false

@@ -26,5 +26,8 @@ hyperparameters:
   ent_coef: 0.0
   max_grad_norm: 0.5
 trained_timesteps: 2031616
-wall_seconds: 43.8
-command: train.py residual_ppo --name residual_ppo_default --runs runs --no-progress
+wall_seconds: 92.7
+judging_seconds: 35.7
+command: train.py residual_ppo --name residual_ppo_default --configs /tmp/train_src/baselines/configs
+  --runs runs --no-progress --overwrite
+interrupted: false
