@@ -387,7 +387,7 @@ def _add_policy_commands(sub, controllers: list) -> None:
         default=[0.0, 1.0, 2.0, 4.0, 8.0],
         help="guarantee map: disturbance scales",
     )
-    se.add_argument("--map-episodes", type=int, default=20)
+    se.add_argument("--map-episodes", type=int, default=10)
     se.add_argument("--workers", type=_positive(int), default=2)
     se.add_argument(
         "--backend",

@@ -193,7 +193,7 @@ def run_evaluation(
     seed: int = 0,
     periods=(0.01, 0.02, 0.04, 0.06),
     scales=(0.0, 1.0, 2.0, 4.0),
-    map_episodes: int = 20,
+    map_episodes: int = 10,
     workers: int = 2,
     plots: bool = True,
     on_error: str = "raise",

@@ -210,9 +210,10 @@ def evaluation_figures(summary: dict, records: dict, map_rows: list, scenario, o
 
 def guarantee_map_figure(map_rows: list, path) -> Path:
     """One heat map per policy (control period x disturbance scale, the violation rate
-    written in each cell), up to four to a row, labels inside the picture."""
+    written in each cell), three to five to a row, labels inside the picture."""
     pols = list(dict.fromkeys(r["policy"] for r in map_rows))
-    ncols = min(4, len(pols))
+    # 3 to 5 panels to a row, the fewest empty places (then the most columns)
+    ncols = min(len(pols), min(range(5, 2, -1), key=lambda c: -len(pols) % c))
     nrows = -(-len(pols) // ncols)
     fig, axes = plt.subplots(
         nrows,
@@ -271,6 +272,7 @@ def learning_curves_figure(curves: dict, path) -> Path:
                 ax.set_yscale("symlog", linthresh=0.1)
             if row == 0:
                 ax.set_xscale("symlog", linthresh=1e5)
+            ax.set_xlim(left=0)
     axes[0, 0].legend(fontsize=8)
     fig.suptitle("Learning curves (the policy judged on 20 seeded episodes per point)")
     fig.savefig(path, dpi=100)
