@@ -214,11 +214,11 @@ def test_observation_fields_by_hand(name, observe_position):
 def test_default_edge_constants_by_hand():
     env = ppc_marl.parallel_env("default", obs_dtype=np.float64)
     obs, _ = env.reset(seed=0)
-    o = env.layout.split(obs["agent_1"])  # agent_1 has two neighbours
-    np.testing.assert_allclose(o["d_des"][:, 0], [2.0, 2.0])
+    o = env.layout.split(obs["agent_1"])  # agent_1 has two neighbours, then two padding slots
+    np.testing.assert_allclose(o["d_des"][:, 0], [2.0, 2.0, 0.0, 0.0])
     # C_col = d^2 - (2 r)^2 = 4 - 1, C_con = s^2 - d^2 = 7 - 4
-    np.testing.assert_allclose(o["c_col"][:, 0], [3.0, 3.0])
-    np.testing.assert_allclose(o["c_con"][:, 0], [3.0, 3.0])
+    np.testing.assert_allclose(o["c_col"][:, 0], [3.0, 3.0, 0.0, 0.0])
+    np.testing.assert_allclose(o["c_con"][:, 0], [3.0, 3.0, 0.0, 0.0])
 
 
 def test_absolute_position_only_behind_the_flag():
@@ -916,7 +916,7 @@ def test_aec_episode(make):
     moves = 0
     for agent in aec.agent_iter():
         obs, rew, term, trunc, info = aec.last()
-        assert obs.shape == (50,)
+        assert obs.shape == (16 + 4 * 17,)  # formation_v2: 4 neighbour slots
         seen.add(agent)
         if term or trunc:
             action = None
