@@ -80,9 +80,7 @@ def dagger(model, venv, total_timesteps: int, settings: DaggerSettings, on_itera
     if getattr(model, "_logger", None) is None:  # learn() would have made one
         model.set_logger(configure(None, []))
 
-    base = venv
-    while hasattr(base, "venv"):
-        base = base.venv
+    base = venv.unwrapped
     expert = PPCPolicy(base)
     policy = model.policy
     params = [

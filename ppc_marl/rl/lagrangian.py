@@ -25,12 +25,6 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvWrapper
 __all__ = ["LagrangianVecEnv", "multiplier_callback"]
 
 
-def _base(venv):
-    while hasattr(venv, "venv"):
-        venv = venv.venv
-    return venv
-
-
 class LagrangianVecEnv(VecEnvWrapper):
     """A :class:`SharedPolicyVecEnv` with reward ``(r - lambda c) / (1 + lambda)``.
 
@@ -57,7 +51,7 @@ class LagrangianVecEnv(VecEnvWrapper):
         self.cost_limit = float(cost_limit)
         self.lr_lambda = float(lr_lambda)
         self.multiplier = float(lambda_init)
-        self._env = _base(venv)
+        self._env = venv.unwrapped  # the SharedPolicyVecEnv: its last_costs
         self._cost_sum = 0.0
         self._count = 0
 

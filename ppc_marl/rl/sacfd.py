@@ -48,10 +48,7 @@ def collect_demonstrations(venv, steps: int, buffer_size: int | None = None) -> 
     """
     from ..policies import PPCPolicy
 
-    base = venv
-    while hasattr(base, "venv"):
-        base = base.venv
-    expert = PPCPolicy(base)
+    expert = PPCPolicy(venv.unwrapped)
     n = venv.num_envs
     buf = ReplayBuffer(
         buffer_size or int(steps) * n,
