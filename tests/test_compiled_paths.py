@@ -506,3 +506,32 @@ def test_vec_env_reset_equals_one_copy_reset():
         np.testing.assert_array_equal(eng.plant[b], one.plant[0])
         np.testing.assert_array_equal(eng.state.gust[b], one.gust[0])
     venv.close()
+
+
+def test_a_kernel_without_reference_counting_may_not_return_an_array():
+    """Internal kernels run without numba's reference counting (``core.jit.kernel``): one
+    that returns an array (even its own argument, which numba itself allows) would hand
+    its caller a reference it never took, so compiling it is refused."""
+    from ppc_marl.core.jit import kernel
+
+    @kernel(internal=True)
+    def same(a):
+        return a
+
+    @kernel
+    def caller(a):
+        return same(a).sum()
+
+    with pytest.raises(TypeError, match="without reference counting"):
+        caller(np.ones((2, 3)))
+
+    @kernel(internal=True)
+    def first_row_sum(a):
+        row = a[0]  # a view, uncounted: fine, the caller owns ``a``
+        return row.sum()
+
+    @kernel
+    def caller_ok(a):
+        return first_row_sum(a)
+
+    assert caller_ok(np.arange(6.0).reshape(2, 3)) == 3.0

@@ -58,6 +58,7 @@ __all__ = [
     "euler_rows_near",
     "rhs_at_time",
     "finish_step",
+    "step_sound",
     "gust_update",
     "kinetic_energy",
     "angular_momentum_inertial",
@@ -242,6 +243,20 @@ def rhs_at_time(x, u, t, plant, gust, gravity, out) -> None:
     amp = np.empty(x.shape[0])
     sinusoid_factors(plant, t, amp)
     rhs(x, u, amp, plant, gust, gravity, out)
+
+
+@kernel(inline=True)
+def step_sound(x) -> bool:
+    """Whether the state ``x`` (N, NX) after a step is sound (:func:`finish_step`'s test),
+    without renormalizing its quaternions."""
+    for i in range(x.shape[0]):
+        for c in range(NX):
+            if not (abs(x[i, c]) <= DIVERGENCE_BOUND):  # also catches NaN
+                return False
+        nrm = math.sqrt(x[i, 3] ** 2 + x[i, 4] ** 2 + x[i, 5] ** 2 + x[i, 6] ** 2)
+        if not (abs(nrm - 1.0) <= QUAT_NORM_TOLERANCE):
+            return False
+    return True
 
 
 @kernel(inline=True)

@@ -33,7 +33,7 @@ import time
 from pathlib import Path
 
 from numba import njit
-from numba.core import config, event
+from numba.core import config, event, types
 
 __all__ = ["kernel", "compile_seconds", "cache_dir", "source_hash"]
 
@@ -83,22 +83,56 @@ def _enable_cache(dispatcher):
     return dispatcher
 
 
-def kernel(fn=None, *, parallel: bool = False, inline: bool = False, internal: bool = False):
+def kernel(
+    fn=None,
+    *,
+    parallel: bool = False,
+    inline: bool = False,
+    internal: bool = False,
+    allocates: bool = False,
+):
     """Compile ``fn`` with the package's options (see the module docstring).
 
     ``internal``: only ever called from other kernels, never from Python: numba then
     skips the Python wrapper, whose unboxing of record arguments costs compile time.
     (Calling such a kernel from Python crashes the interpreter: give Python callers a
-    plain kernel or a numpy twin.)
+    plain kernel or a numpy twin.) An internal kernel also runs without numba's
+    reference counting, unless it ``allocates``: it only works in arrays its callers
+    own, and the atomic increments and decrements of every array view it takes (a
+    record's field, a row) cost the closed loop about 40 % of its time. Such a kernel
+    cannot create an array (numba refuses to compile it) and must not return one
+    (its caller would release a reference it was never given): compiling one that does
+    raises ``TypeError``.
     """
 
     def wrap(f):
         if inline:
             return njit(inline="always", error_model="numpy")(f)
         extra = {"no_cpython_wrapper": True} if internal else {}
-        return _enable_cache(njit(parallel=parallel, **_OPTIONS, **extra)(f))
+        # explicit either way: numba hands an unset flag down from the caller
+        extra["_nrt"] = allocates or not internal
+        dispatcher = _enable_cache(njit(parallel=parallel, **_OPTIONS, **extra)(f))
+        dispatcher._ppc_marl_uncounted = not extra["_nrt"]
+        return dispatcher
 
     return wrap if fn is None else wrap(fn)
+
+
+def _holds_array(ty) -> bool:
+    if isinstance(ty, types.Array):
+        return True
+    return isinstance(ty, types.BaseTuple) and any(_holds_array(t) for t in ty.types)
+
+
+def _check_uncounted(dispatcher) -> None:
+    """Refuse a kernel without reference counting that returns an array (see :func:`kernel`)."""
+    for cres in dispatcher.overloads.values():
+        if _holds_array(cres.signature.return_type):
+            raise TypeError(
+                f"{dispatcher.py_func.__qualname__} runs without reference counting "
+                f"(kernel(internal=True)) but returns {cres.signature.return_type}: "
+                "return scalars, or mark it kernel(internal=True, allocates=True)"
+            )
 
 
 class _CompileNotice(event.Listener):
@@ -133,11 +167,13 @@ class _CompileNotice(event.Listener):
         self.depth += 1
 
     def on_end(self, ev):
-        if not self._ours(ev):
-            return
-        self.depth -= 1
-        if self.depth == 0:
-            self.seconds += time.perf_counter() - self._t0
+        if self._ours(ev):
+            self.depth -= 1
+            if self.depth == 0:
+                self.seconds += time.perf_counter() - self._t0
+        disp = ev.data.get("dispatcher") if isinstance(ev.data, dict) else None
+        if getattr(disp, "_ppc_marl_uncounted", False):
+            _check_uncounted(disp)
 
 
 _NOTICE = _CompileNotice()

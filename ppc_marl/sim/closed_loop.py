@@ -34,6 +34,7 @@ from ..core.dynamics import (
     euler_rows,
     euler_rows_near,
     finish_step,
+    step_sound,
     gust_update,
     rhs_near,
     rhs_with_euler,
@@ -489,8 +490,10 @@ def _clear_holds(row) -> None:
 def _dp_stages(x, t, h, first, stop_at_hold, b, law, batch, setup, w) -> int:
     """Dormand-Prince stages ``first .. 6`` of a step of size ``h`` from ``(x, t)`` into
     ``w.stage`` (stage 0's action into ``w.act[U0]``, its clipped-component count into
-    ``w.held[1, 3]``); ``w.held[1, :3]`` adds their holds. Returns the first stage that
-    needed a hold (-1: none); ``stop_at_hold`` skips the remaining stages then."""
+    ``w.held[1, 3]``; stage 6's, at the step's end, stay in ``w.act[U]`` and
+    ``w.held[0, 3]``, for the next step's stage 0); ``w.held[1, :3]`` adds their holds.
+    Returns the first stage that needed a hold (-1: none); ``stop_at_hold`` skips the
+    remaining stages then."""
     held_at = -1
     counts = batch.monitor.counts[b]
     for st in range(first, 7):
@@ -499,7 +502,9 @@ def _dp_stages(x, t, h, first, stop_at_hold, b, law, batch, setup, w) -> int:
             copy2(w.act[U0], w.act[U])
         else:
             _combine(w.stage[XS], x, h, w.stage, _A[st - 1], st)
-            _stage(w.stage[XS], t + _C[st] * h, st, b, law, batch, setup, w)
+            nsat = _stage(w.stage[XS], t + _C[st] * h, st, b, law, batch, setup, w)
+            if st == 6:
+                w.held[0, 3] = nsat
         counts[Count.RHS_EVALS] += 1
         for c in range(3):
             w.held[1, c] += w.held[0, c]
@@ -536,7 +541,7 @@ def _adaptive_period(b, t0, h, law, batch, setup, plan, w):
         if not exited or not plan.stop_on_exit:
             _combine(x1, x, h, w.stage, _A[5], 6)
         if not exited and plan.stop_on_exit:
-            edge_errors(x1, t + h, setup.topo, setup.design, w.euler, w.err)
+            # stage 6 is at (x1, t + h): its edge errors are in w.err
             exited = _edge_worst(w.err, setup.design)[0] <= 0.0
         if exited and not at_floor:
             counts[Count.DOMAIN_REJECTED] += 1
@@ -565,7 +570,6 @@ def _adaptive_period(b, t0, h, law, batch, setup, plan, w):
             _clear_holds(w.held[1])
             continue
         # accepted; the action at the step's start counts as the step's evaluation
-        copy2(w.act[U], w.act[U0])
         if not exited:
             _clear_holds(w.held[1])
         count_saturated(int(w.held[1, 3]), w.held[1], counts)
@@ -573,13 +577,23 @@ def _adaptive_period(b, t0, h, law, batch, setup, plan, w):
         copy2(x, x1)
         t = t_end if last else t + h
         counts[Count.STEPS] += 1
-        if not finish_step(x):
+        # within the period the last stage, f(x1, t + h) under the same gust, is the next
+        # step's first (FSAL): the quaternions are renormalized only at the period's end
+        fsal = not last and not exited
+        if not (step_sound(x) if fsal else finish_step(x)):
+            copy2(w.act[U], w.act[U0])
             mark_diverged(monitor, b, t)
             return 1, h
-        track(x, t, b, setup, monitor, w)
+        if fsal:
+            copy2(w.stage[0], w.stage[6])
+            copy2(w.act[U0], w.act[U])
+            w.held[1, 3] = w.held[0, 3]
+        else:
+            copy2(w.act[U], w.act[U0])
+        track(x, t, b, setup, monitor, w, fsal)
         if plan.track_own:
             track_own(x, t, b, law, setup, monitor, w)
-        have_k1 = False
+        have_k1 = fsal
         if not last:
             h = h * (_FAC_MAX if err == 0.0 else min(fac_max, max(_FAC_MIN, _SAFETY * err**-0.2)))
         fac_max = _FAC_MAX

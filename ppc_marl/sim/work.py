@@ -88,7 +88,7 @@ class Work(NamedTuple):
     local: LocalView
 
 
-@kernel(internal=True)
+@kernel(internal=True, allocates=True)
 def make_work(n: int, m: int, kmax: int) -> Work:
     """Work arrays for an N-agent, M-edge team with largest degree ``kmax``."""
     local = LocalView(np.zeros((max(kmax, 1), _SLOT_W)), np.zeros(_OWN_W))
