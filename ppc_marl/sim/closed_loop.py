@@ -34,11 +34,11 @@ from ..core.dynamics import (
     euler_rows,
     euler_rows_near,
     finish_step,
-    step_sound,
     gust_update,
     rhs_near,
     rhs_with_euler,
     sinusoid_factors,
+    step_sound,
 )
 from ..core.envelopes import edge_margins
 from ..core.formation import edge_errors, gather_view
