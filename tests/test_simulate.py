@@ -13,7 +13,7 @@ import pytest
 
 import ppc_marl
 from ppc_marl.cli import main as cli_main
-from ppc_marl.rollout.metrics import settling_time
+from ppc_marl.rollout.metrics import DENSE_MAX_BODIES, pairwise_collisions, settling_time
 
 
 @pytest.fixture(scope="module")
@@ -196,6 +196,44 @@ def test_settling_time_on_hand_values():
     assert settling_time(t, np.array([0, 0, 1, 0, 1, 1], bool)) == 4.0
     assert settling_time(t, np.ones(6, bool)) == 0.0
     assert settling_time(t, np.array([1, 1, 1, 1, 1, 0], bool)) == np.inf
+
+
+def test_pairwise_collisions_on_hand_values_and_both_paths():
+    """Two unit spheres 1.9 m apart touch, 2.1 m apart do not; a NaN sample is skipped;
+    the dense path (few bodies) and the k-d tree path count the same samples."""
+    r = np.ones(3)
+    far = np.array([[0.0, 0, 0], [10, 0, 0], [0, 10, 0]])
+    near = far.copy()
+    near[1] = [0.0, 1.9, 0]
+    apart = far.copy()
+    apart[1] = [0.0, 2.1, 0]
+    nan = near.copy()
+    nan[2, 0] = np.nan
+    assert pairwise_collisions(np.stack([far, near, apart, nan, near]), r) == 2
+    rng = np.random.default_rng(7)
+    n = DENSE_MAX_BODIES + 1
+    p = rng.uniform(0.0, 12.0, size=(40, n, 3))
+    radius = rng.uniform(0.2, 0.6, size=n)
+    dense = pairwise_collisions(p[:, :-1], radius[:-1])  # N = DENSE_MAX_BODIES: dense
+    brute = sum(
+        any(
+            np.linalg.norm(f[a] - f[b]) <= radius[a] + radius[b]
+            for a in range(n - 1)
+            for b in range(a + 1, n - 1)
+        )
+        for f in p[:, :-1]
+    )
+    assert 0 < dense == brute < 40
+    tree = pairwise_collisions(p, radius)  # one body more: the k-d tree
+    brute = sum(
+        any(
+            np.linalg.norm(f[a] - f[b]) <= radius[a] + radius[b]
+            for a in range(n)
+            for b in range(a + 1, n)
+        )
+        for f in p
+    )
+    assert tree == brute
 
 
 def test_bad_arguments_raise():

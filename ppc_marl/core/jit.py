@@ -6,7 +6,9 @@ Every compiled function is ``numba.njit`` with
 * ``error_model="numpy"``: a division by zero gives ``inf`` or ``nan`` instead of raising
   ``ZeroDivisionError`` from inside a kernel (a diverging state is then detected and
   ends that copy's episode, see :mod:`ppc_marl.sim.monitor`);
-* ``nogil=True``.
+* ``nogil=True``;
+* for ``kernel(internal=True)`` (reached only from other kernels): no Python wrapper
+  and no reference counting (see :func:`kernel`).
 
 ``kernel(inline=True)`` marks a *template*: a function taking another kernel as an
 argument (a controller's law). numba inlines it into each caller, where the law is a

@@ -21,18 +21,34 @@ def settling_time(t: np.ndarray, inside: np.ndarray) -> float:
     return float(t[0] if len(bad) == 0 else t[min(bad[-1] + 1, len(t) - 1)])
 
 
+#: Up to this many bodies every pair is checked at once, sample-vectorized; above, a k-d
+#: tree per sample (O(N log N) each).
+DENSE_MAX_BODIES = 32
+
+
 def pairwise_collisions(p: np.ndarray, radius: np.ndarray) -> int:
     """Number of recorded samples in which any two bodies overlap (any pair, not only edges).
 
-    p : (R, N, 3); radius : (N,). Uses a k-d tree per sample, O(N log N).
+    p : (R, N, 3) [m]; radius : (N,) [m]. Samples with a non-finite position are skipped.
     """
+    p = np.asarray(p, dtype=float)
+    radius = np.asarray(radius, dtype=float)
+    finite = np.all(np.isfinite(p), axis=(1, 2))
+    n = p.shape[1]
+    if n <= DENSE_MAX_BODIES:
+        i, j = np.triu_indices(n, 1)
+        touch = radius[i] + radius[j]
+        hit = np.zeros(len(p), dtype=bool)
+        chunk = max(1, 2**20 // max(len(i), 1))
+        for lo in range(0, len(p), chunk):
+            d = np.linalg.norm(p[lo : lo + chunk, i] - p[lo : lo + chunk, j], axis=-1)
+            hit[lo : lo + chunk] = np.any(d <= touch, axis=1)
+        return int(np.count_nonzero(hit & finite))
     from scipy.spatial import cKDTree  # imported on use (memory of env-only processes)
 
     rmax = float(radius.max())
     count = 0
-    for frame in p:
-        if not np.all(np.isfinite(frame)):
-            continue
+    for frame in p[finite]:
         pairs = cKDTree(frame).query_pairs(2 * rmax, output_type="ndarray")
         if len(pairs):
             d = np.linalg.norm(frame[pairs[:, 0]] - frame[pairs[:, 1]], axis=1)

@@ -12,8 +12,11 @@ Three ways to integrate (:class:`~ppc_marl.sim.work.Method`):
   domain-aware rejection: a step any of whose stages needs a normalized error held at
   its bound is rejected and retried smaller, so the integrator never holds. Steps land
   on every control-period boundary (the gust changes there), which makes the recorded
-  samples exact. When a step would have to be smaller than ``h_min``, the true solution
-  leaves an envelope: the copy's run ends there (``stop_on_exit``) with the exit time,
+  samples exact. Within a period the last stage, ``f(x1, t + h)``, is the next step's
+  first (FSAL): the quaternions are renormalized at the period's end only (the true
+  solution keeps them unit; the error control keeps the drift at the tolerance). When a
+  step would have to be smaller than ``h_min``, the true solution leaves an envelope:
+  the copy's run ends there (``stop_on_exit``) with the exit time,
   the edge or agent and the level recorded in the monitor.
 
 The controller is a *law* reached through :mod:`ppc_marl.sim.laws` (``law_init``,
