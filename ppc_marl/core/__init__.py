@@ -1,0 +1,3 @@
+"""Compiled leaf code: named records and column layouts, kinematics, envelopes, formation
+geometry, the rigid-body team and its disturbances, random streams, episode draws, and
+the ``@kernel`` decorator (:mod:`ppc_marl.core.jit`)."""

@@ -1,0 +1,2 @@
+"""The compiled closed loop of one copy: monitor, episode starts, the ZOH / RK4 /
+adaptive integrators and the controller plug-in point (:mod:`ppc_marl.sim.laws`)."""
