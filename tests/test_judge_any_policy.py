@@ -234,18 +234,16 @@ def test_a_policy_ramming_its_neighbour_is_reported_with_the_collision_located()
 
 
 # ------------------------------------------------------------------ d: one SB3 model, 3 ways
-def test_an_sb3_model_as_object_zip_and_run_folder_gives_identical_reports(tmp_path, monkeypatch):
+def test_an_sb3_model_as_object_zip_and_run_folder_gives_identical_reports(tmp_path):
     torch = pytest.importorskip("torch", reason="the rl extra (torch, stable-baselines3)")
     pytest.importorskip("stable_baselines3", reason="the rl extra")
     yaml = pytest.importorskip("yaml", reason="the rl extra")
     from stable_baselines3 import PPO
 
-    import ppc_marl.evaluation.policy_spec as policy_spec
     from ppc_marl.rl.vec_env import SharedPolicyVecEnv
 
     threads = torch.get_num_threads()
-    monkeypatch.setattr(policy_spec, "_torch_threads", lambda: None)  # keep one thread
-    torch.set_num_threads(1)
+    torch.set_num_threads(1)  # as in the judge's worker processes
     try:
         venv = SharedPolicyVecEnv("default", n_copies=1, seed=0, max_cycles=20)
         hyper = {"n_steps": 32, "batch_size": 64, "n_epochs": 1}
@@ -274,8 +272,12 @@ def test_an_sb3_model_as_object_zip_and_run_folder_gives_identical_reports(tmp_p
         as_object = ppc_marl.evaluate(model, "default", **opts)
         as_zip = ppc_marl.evaluate(run / "model.zip", "default", **opts)
         as_folder = ppc_marl.evaluate(str(run), "default", **opts)
+        # loading a model caps torch's threads but never raises them: side by side, the
+        # judge's workers would oversubscribe the cores
+        threads_while_judging = torch.get_num_threads()
     finally:
         torch.set_num_threads(threads)
+    assert threads_while_judging == 1
     assert as_object.kind == "sb3" and as_zip.kind == as_folder.kind == "ppo"
     assert as_folder.policy == as_zip.policy == "tiny_ppo"
     _assert_same_report(as_zip, as_object)

@@ -97,12 +97,14 @@ class JudgedPolicy:
 
 
 def _torch_threads() -> None:
-    """Two cores here: torch's default thread count oversubscribes them."""
+    """At most two torch threads (two cores here: torch's default oversubscribes them),
+    and never more than the process already has: the judge's worker processes run one
+    each, side by side."""
     try:
         import torch
     except ImportError:  # pragma: no cover - only reached with a model, i.e. with torch
         return
-    torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+    torch.set_num_threads(max(1, min(2, os.cpu_count() or 1, torch.get_num_threads())))
 
 
 def resolve_policy(policy, env, *, batched: bool | None = None, name: str | None = None):
