@@ -58,7 +58,6 @@ __all__ = [
     "euler_rows_near",
     "rhs_at_time",
     "finish_step",
-    "step_sound",
     "gust_update",
     "kinetic_energy",
     "angular_momentum_inertial",
@@ -246,22 +245,9 @@ def rhs_at_time(x, u, t, plant, gust, gravity, out) -> None:
 
 
 @kernel(inline=True)
-def step_sound(x) -> bool:
-    """Whether the state ``x`` (N, NX) after a step is sound (:func:`finish_step`'s test),
-    without renormalizing its quaternions."""
-    for i in range(x.shape[0]):
-        for c in range(NX):
-            if not (abs(x[i, c]) <= DIVERGENCE_BOUND):  # also catches NaN
-                return False
-        nrm = math.sqrt(x[i, 3] ** 2 + x[i, 4] ** 2 + x[i, 5] ** 2 + x[i, 6] ** 2)
-        if not (abs(nrm - 1.0) <= QUAT_NORM_TOLERANCE):
-            return False
-    return True
-
-
-@kernel(inline=True)
-def finish_step(x) -> bool:
-    """Renormalize every quaternion after a step (in place); return whether the state is
+def finish_step(x, renormalize=True) -> bool:
+    """Renormalize every quaternion after a step (in place; not when ``renormalize`` is
+    False, as between the steps of one adaptive period); return whether the state is
     sound: finite, within ``DIVERGENCE_BOUND``, and no quaternion norm off 1 by more than
     ``QUAT_NORM_TOLERANCE`` (the step resolved the rotation)."""
     ok = True
@@ -273,7 +259,7 @@ def finish_step(x) -> bool:
         nrm = math.sqrt(x[i, 3] ** 2 + x[i, 4] ** 2 + x[i, 5] ** 2 + x[i, 6] ** 2)
         if not (abs(nrm - 1.0) <= QUAT_NORM_TOLERANCE):
             ok = False
-        if nrm > 0.0:
+        if renormalize and nrm > 0.0:
             for c in range(3, 7):
                 x[i, c] /= nrm
     return ok

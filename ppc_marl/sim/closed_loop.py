@@ -41,7 +41,6 @@ from ..core.dynamics import (
     rhs_near,
     rhs_with_euler,
     sinusoid_factors,
-    step_sound,
 )
 from ..core.envelopes import edge_margins
 from ..core.formation import edge_errors, gather_view
@@ -583,16 +582,17 @@ def _adaptive_period(b, t0, h, law, batch, setup, plan, w):
         # within the period the last stage, f(x1, t + h) under the same gust, is the next
         # step's first (FSAL): the quaternions are renormalized only at the period's end
         fsal = not last and not exited
-        if not (step_sound(x) if fsal else finish_step(x)):
-            copy2(w.act[U], w.act[U0])
-            mark_diverged(monitor, b, t)
-            return 1, h
+        sound = finish_step(x, not fsal)
+        fsal = fsal and sound
         if fsal:
             copy2(w.stage[0], w.stage[6])
             copy2(w.act[U0], w.act[U])
             w.held[1, 3] = w.held[0, 3]
         else:
             copy2(w.act[U], w.act[U0])
+        if not sound:
+            mark_diverged(monitor, b, t)
+            return 1, h
         track(x, t, b, setup, monitor, w, fsal)
         if plan.track_own:
             track_own(x, t, b, law, setup, monitor, w)
