@@ -331,6 +331,40 @@ def test_a_model_of_the_wrong_observation_size_is_refused_before_acting(env_step
     assert fake.calls == 0 and env_steps[0] == 0
 
 
+def test_fewer_slots_are_the_first_slots_of_the_padded_observation():
+    """What narrowed_to relies on: on the chain (largest degree 2) the 2-slot observation
+    is the first entries of the default (4-slot) one, at reset and along an episode."""
+    wide, tight = ppc_marl.parallel_env("default"), ppc_marl.parallel_env("default", n_slots=2)
+    assert (wide.layout.size, tight.layout.size) == (16 + 4 * 17, 16 + 2 * 17)
+    (ow, _), (ot, _) = wide.reset(seed=3), tight.reset(seed=3)
+    pol = ppc_marl.PPCPolicy(wide)
+    for _ in range(5):
+        for a in wide.agents:
+            np.testing.assert_array_equal(ow[a][: tight.layout.size], ot[a])
+            assert not ow[a][tight.layout.size :].any()  # the padding is all zero
+        act = pol.act(ow)
+        ow, *_ = wide.step(act)
+        ot, *_ = tight.step(act)
+
+
+def test_an_actor_with_fewer_slots_is_judged_on_its_first_slots(tmp_path):
+    """A 2-slot numpy actor (as BenchMARL's task trains it) judged on the default 4-slot
+    env gets the report it gets on an env with exactly 2 slots; a team with a hub of
+    more neighbours than it has slots is refused by name."""
+    rng = np.random.default_rng(0)
+    size = 16 + 2 * 17
+    weights = {"w0": 0.1 * rng.normal(size=(8, size)), "b0": np.zeros(8)}
+    weights |= {"w1": 0.1 * rng.normal(size=(12, 8)), "b1": np.zeros(12)}
+    np.savez(tmp_path / "actor.npz", **weights)
+    opts = {"episodes": 2, "seed": 5, "max_cycles": CYCLES}
+    rep = ppc_marl.evaluate(str(tmp_path), "default", **opts)
+    tight = ppc_marl.evaluate(str(tmp_path), "default", n_slots=2, **opts)
+    _assert_same_report(rep, tight)
+    assert rep.summary["integral_u2"] > 0  # it acted
+    with pytest.raises(ppc_marl.PolicyError, match=r"shape \(50,\).*4 <= k <= 4"):
+        ppc_marl.evaluate(str(tmp_path), "star_n5", episodes=1)
+
+
 def test_a_joint_model_acts_on_one_row_per_copy():
     """observation_space (N * size,): the joint form; zeros are the zero controller."""
     joint = _FakeModel((N * OBS_SIZE,), (N * 6,))

@@ -172,6 +172,7 @@ def test_exported_benchmarl_actor_is_the_policy_and_is_judged(tmp_path):
     """The numpy actor of --export gives BenchMARL's own deterministic action (tanh of the
     TanhNormal's loc); ppc-marl evaluate scores the folder; the curve has a point per batch."""
     pytest.importorskip("benchmarl", reason="the torchrl extra")
+    import yaml
     from tensordict import TensorDict
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
@@ -189,21 +190,27 @@ def test_exported_benchmarl_actor_is_the_policy_and_is_judged(tmp_path):
         hyper={"experiment.on_policy_n_minibatch_iters": 2},
     )
     policy = res["experiment"].policy
-    obs = torch.as_tensor(np.random.default_rng(0).normal(size=(5, 4, 84)), dtype=torch.float32)
+    # the task gives the chain's 2 slots (16 own entries + 2 x 17), not the env's padded 4
+    obs = torch.as_tensor(np.random.default_rng(0).normal(size=(5, 4, 50)), dtype=torch.float32)
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         td = policy(TensorDict({("agents", "observation"): obs}, batch_size=[5]))
     theirs = td["agents", "action"].numpy().reshape(-1, 6)
-    ours = numpy_actor(actor_weights(policy))(obs.numpy().reshape(-1, 84))
+    ours = numpy_actor(actor_weights(policy))(obs.numpy().reshape(-1, 50))
     np.testing.assert_allclose(ours, theirs, atol=2e-6)
     with np.load(export / "actor.npz") as saved:
         np.testing.assert_array_equal(saved["w0"], actor_weights(policy)["w0"])
+    assert yaml.safe_load((export / "config.yaml").read_text())["n_slots"] == 2
+    # judged on the env's default observation (4 slots): it reads the first two, which
+    # is the same as judging it on an env with exactly 2 slots
     rep = ppc_marl.evaluate(str(export), "default", episodes=2, max_cycles=10)
     assert rep.policy == "mappo_tiny" and rep.kind == "mappo"
+    tight = ppc_marl.evaluate(str(export), "default", episodes=2, max_cycles=10, n_slots=2)
+    assert rep.episodes == tight.episodes
     steps = [r["agent_steps"] for r in read_curve(export / "learning_curve.csv")]
     assert steps == [0, 300 * 4, 600 * 4]  # before each batch, then at the end
-    # a team the actor was not sized for is refused by name (obs size)
-    with pytest.raises(ppc_marl.PolicyError, match="mappo_tiny.*shape"):
-        ppc_marl.evaluate(str(export), "default", episodes=1, n_slots=5)
+    # a team the actor was not sized for is refused by name (star_n5: a degree-4 hub)
+    with pytest.raises(ppc_marl.PolicyError, match="mappo_tiny.*shape.*4 <= k <= 4"):
+        ppc_marl.evaluate(str(export), "star_n5", episodes=1)
 
 
 def test_benchmarl_script_rejects_bad_arguments(tmp_path, capsys):

@@ -16,7 +16,9 @@
   as ``ppc-marl train`` writes: ``algo`` one of :data:`SB3_ALGOS`), or to an
   RLlib checkpoint folder (``baselines/rllib_ppo.py``; the ``rllib`` extra), or to a
   folder holding ``actor.npz`` (a BenchMARL actor exported by
-  ``baselines/benchmarl_mappo.py --export``; judged with numpy alone);
+  ``baselines/benchmarl_mappo.py --export``; judged with numpy alone; one trained with
+  fewer neighbour slots than the judged env has reads its first slots,
+  :func:`narrowed_to`);
 * ``"module:function"`` or ``"path/to/file.py:function"``: the function (or class) is
   called with the scenario, with an env of it if its one parameter is named ``env`` (so
   ``ppc_marl.policies:PPCPolicy`` works), or with nothing if it takes no argument, and
@@ -42,6 +44,7 @@ import numpy as np
 
 from ..controllers import CONTROLLERS
 from ..policies import policy_for
+from ..task.observation import SLOT_SIZE
 
 __all__ = [
     "JudgedPolicy",
@@ -50,6 +53,7 @@ __all__ = [
     "resolve_policy",
     "model_actor",
     "numpy_actor",
+    "narrowed_to",
     "ANALYTIC",
     "SB3_ALGOS",
 ]
@@ -256,11 +260,32 @@ def _from_actor_file(path: Path, env, name: str | None, spec: str) -> JudgedPoli
     cfg = (yaml.safe_load(cfg_file.read_text()) or {}) if cfg_file.is_file() else {}
     label = name or cfg.get("name") or path.name
     if act.in_size != env.layout.size:
-        raise PolicyMismatch(
-            f"policy {label!r} expects observations of shape ({act.in_size},); this scenario "
-            f"gives ({env.layout.size},) per agent"
-        )
+        act = narrowed_to(act, act.in_size, env, label)
     return JudgedPolicy(label, cfg.get("algo", "mlp"), act, spec=spec)
+
+
+def narrowed_to(act: Callable, in_size: int, env, label: str) -> Callable:
+    """A batched ``act`` that reads ``in_size`` entries per row, on ``env``'s wider rows.
+
+    The first ``own_size + k * SLOT_SIZE`` entries of an observation with more slots are
+    exactly the observation with ``k`` slots when no agent has more than ``k``
+    neighbours (slots in incident-edge order, the all-zero padding last). Raises
+    :class:`PolicyMismatch` for any other size.
+    """
+    lay, degree = env.layout, env.scenario.graph.max_degree
+    k, rest = divmod(in_size - lay.own_size, SLOT_SIZE)
+    if rest or not degree <= k < lay.n_slots:
+        raise PolicyMismatch(
+            f"policy {label!r} expects observations of shape ({in_size},); this scenario "
+            f"gives ({lay.size},) per agent ({lay.own_size} own entries and {lay.n_slots} "
+            f"neighbour slots of {SLOT_SIZE}; a policy with k slots fits where "
+            f"{degree} <= k <= {lay.n_slots})"
+        )
+
+    def act_narrowed(rows):
+        return act(np.asarray(rows)[:, :in_size])
+
+    return act_narrowed
 
 
 def _rllib_checkpoint(path: Path) -> bool:

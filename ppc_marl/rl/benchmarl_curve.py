@@ -9,7 +9,7 @@ import numpy as np
 from benchmarl.experiment.callback import Callback
 
 from ..evaluation.curves import CurveWriter
-from ..evaluation.policy_spec import ACTOR_FILE, numpy_actor
+from ..evaluation.policy_spec import ACTOR_FILE
 from .benchmarl_run import actor_weights
 
 __all__ = ["LearningCurve"]
@@ -34,9 +34,14 @@ class LearningCurve(Callback):
     def on_batch_collected(self, batch) -> None:
         steps = self.frames * self.n_agents
         if steps >= self.next:
-            weights = actor_weights(self.experiment.policy)
-            self.writer.write(steps, numpy_actor(weights))
-            # the judged actor is kept too: a run stopped early still leaves its last one
-            np.savez(self.writer.path.parent / ACTOR_FILE, **weights)
+            self.judge(steps)
             self.next = (steps // self.every + 1) * self.every
         self.frames += int(batch.batch_size.numel())
+
+    def judge(self, steps: int) -> None:
+        """Keep the actor as ``folder/actor.npz`` (a run stopped early still leaves its
+        last one) and judge that folder, as ``ppc-marl evaluate --policy`` would: an
+        actor with fewer neighbour slots than the env's default reads its first ones."""
+        folder = self.writer.path.parent
+        np.savez(folder / ACTOR_FILE, **actor_weights(self.experiment.policy))
+        self.writer.write(steps, str(folder))

@@ -87,6 +87,7 @@ def run_benchmarl(
     algorithm: str = "mappo",
     task: str = "formation",
     scenario: str | None = None,
+    n_slots: int | None = None,
     envs_per_worker: int = ENVS_PER_WORKER,
     frames_per_batch: int = FRAMES_PER_BATCH,
     seed: int = 0,
@@ -95,10 +96,12 @@ def run_benchmarl(
 ) -> dict:
     """Run one BenchMARL experiment; returns it, its folder, frames and frames per second.
 
-    ``export``: a folder for the trained actor and the learning curve (formation task
-    only). ``hyper``: overrides of BenchMARL's algorithm config (e.g.
-    ``{"entropy_coef": 0.0}``) and of its experiment config (keys
-    ``experiment.NAME``, e.g. ``{"experiment.on_policy_n_minibatch_iters": 10}``).
+    ``n_slots``: neighbour slots per observation (formation task; default: the tree's
+    largest degree, :func:`~ppc_marl.rl.benchmarl_task.task_options`). ``export``: a
+    folder for the trained actor and the learning curve (formation task only).
+    ``hyper``: overrides of BenchMARL's algorithm config (e.g. ``{"entropy_coef": 0.0}``)
+    and of its experiment config (keys ``experiment.NAME``, e.g.
+    ``{"experiment.on_policy_n_minibatch_iters": 10}``).
     """
     import torch
     from benchmarl.algorithms import IppoConfig, MappoConfig
@@ -131,14 +134,19 @@ def run_benchmarl(
             raise ValueError(f"unknown BenchMARL setting {key!r}")
         setattr(target, name, value)
     the_task = _task(task, scenario)
+    if n_slots is not None:
+        if task != "formation":
+            raise ValueError("--n-slots needs the formation task")
+        the_task.config["n_slots"] = int(n_slots)
     callbacks = []
     if export is not None:
         if task != "formation":
             raise ValueError("--export needs the formation task")
-        from .. import parallel_env
+        from ..scenario.loading import load_scenario
+        from .benchmarl_task import task_options
 
-        scn_name = the_task.config["scenario"]
-        n_agents = parallel_env(scn_name).scenario.n_agents
+        scn_name, options = task_options(the_task.config)
+        n_agents, slots = load_scenario(scn_name).n_agents, options["n_slots"]
         from .benchmarl_curve import LearningCurve
 
         every = max_frames * n_agents // 20
@@ -167,7 +175,7 @@ def run_benchmarl(
         import sys
 
         cb = callbacks[0]
-        cb.writer.write(frames * n_agents, _numpy_actor(experiment))
+        cb.judge(frames * n_agents)
         export_actor(
             experiment.policy,
             export,
@@ -175,6 +183,7 @@ def run_benchmarl(
                 "name": Path(export).name,
                 "algo": algorithm,
                 "scenario": scn_name,
+                "n_slots": int(slots),
                 "seed": seed,
                 "frames": int(frames),
                 "trained_timesteps": int(frames) * n_agents,
@@ -190,12 +199,6 @@ def run_benchmarl(
     return result
 
 
-def _numpy_actor(experiment):
-    from ..evaluation.policy_spec import numpy_actor
-
-    return numpy_actor(actor_weights(experiment.policy))
-
-
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="benchmarl_mappo", description=__doc__.splitlines()[0])
     p.add_argument("--max-frames", type=int, required=True, help="frames (env steps) in all")
@@ -207,6 +210,13 @@ def main(argv=None) -> int:
         choices=("formation", "vmas_navigation"),
         default="formation",
         help="vmas_navigation: the peer of the speed comparison (4 agents)",
+    )
+    p.add_argument(
+        "--n-slots",
+        type=int,
+        default=None,
+        help="neighbour slots per observation (default: the tree's largest degree; "
+        "the env's own default pads to 4)",
     )
     p.add_argument("--envs-per-worker", type=int, default=ENVS_PER_WORKER)
     p.add_argument("--frames-per-batch", type=int, default=FRAMES_PER_BATCH)
@@ -240,6 +250,7 @@ def main(argv=None) -> int:
             algorithm=a.algorithm,
             task=a.task,
             scenario=a.scenario,
+            n_slots=a.n_slots,
             envs_per_worker=a.envs_per_worker,
             frames_per_batch=a.frames_per_batch,
             seed=a.seed,

@@ -6,6 +6,17 @@ any scenario and env options. The safety cost is logged by BenchMARL as
 ``collection/agents/info/cost`` (the mean per agent-step); the team's full state
 (``state``: every body's pose, velocities and the time) is what a centralized critic
 (MAPPO's) reads.
+
+A BenchMARL run trains on one scenario, so unless the config sets ``n_slots`` the task
+gives each agent exactly as many neighbour slots as the tree's largest degree
+(:func:`task_options`): the env's default pads every observation to 4 slots (so that
+one observation size fits several scenarios), and on ``default`` (a chain) those two
+padding slots are 34 entries that are always zero and that the networks would read and
+learn from in every gradient step (BenchMARL MAPPO at 60,000 frames per batch: 620
+frames/s with the tight 50 entries, 504 with the padded 84). An actor trained so is
+judged on the env's wider observation by reading only its first slots
+(:func:`ppc_marl.evaluation.policy_spec.narrowed_to`), which is exact: slots come in
+the agent's incident-edge order and the padding goes last.
 """
 
 from __future__ import annotations
@@ -17,20 +28,31 @@ from torchrl.data import Composite
 
 from .torchrl_env import GROUP, FormationTorchRLEnv
 
-__all__ = ["FormationTask", "FormationTaskClass", "CONFIG"]
+__all__ = ["FormationTask", "FormationTaskClass", "CONFIG", "task_options"]
 
 #: The shipped task config.
 CONFIG = Path(__file__).with_name("conf") / "formation.yaml"
+
+
+def task_options(config: dict) -> tuple[str, dict]:
+    """The scenario and the env options of a task config: ``n_slots`` defaults to the
+    scenario's largest degree (see the module docstring)."""
+    from ..scenario.loading import load_scenario
+
+    options = dict(config)
+    scenario = options.pop("scenario", "default")
+    if options.get("n_slots") is None:
+        options["n_slots"] = load_scenario(scenario).graph.max_degree
+    return scenario, options
 
 
 class FormationTaskClass(TaskClass):
     """How BenchMARL builds, reads and logs :class:`FormationTorchRLEnv`."""
 
     def get_env_fun(self, num_envs, continuous_actions, seed, device):
-        config = dict(self.config)
-        scenario = config.pop("scenario", "default")
+        scenario, options = task_options(self.config)
         return lambda: FormationTorchRLEnv(
-            scenario, n_copies=num_envs, seed=seed, device=device, **config
+            scenario, n_copies=num_envs, seed=seed, device=device, **options
         )
 
     def supports_continuous_actions(self) -> bool:
