@@ -535,3 +535,23 @@ def test_a_kernel_without_reference_counting_may_not_return_an_array():
         return first_row_sum(a)
 
     assert caller_ok(np.arange(6.0).reshape(2, 3)) == 3.0
+
+
+def test_constant_arguments_do_not_make_more_specializations():
+    """A kernel called with ``False`` and ``2`` (numba types them as literals) and with
+    variables of the same types compiles once (``core.jit``): a copy per constant would
+    recompile the env's episode start, its bookkeeping and more on every first use."""
+    from ppc_marl.core.jit import kernel
+
+    @kernel(internal=True)
+    def pick(flag, col, a) -> float:
+        return a[col] if flag else -a[col]
+
+    @kernel
+    def caller(flag, col, a) -> float:
+        return pick(False, 2, a) + pick(True, 0, a) + pick(flag, col, a)
+
+    a = np.arange(4.0)
+    assert caller(True, 1, a) == -2.0 + 0.0 + 1.0  # hand values
+    assert len(pick.signatures) == 1
+    assert [str(t) for t in pick.signatures[0][:2]] == ["bool", "int64"]

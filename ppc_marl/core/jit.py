@@ -115,9 +115,23 @@ def kernel(
         extra["_nrt"] = allocates or not internal
         dispatcher = _enable_cache(njit(parallel=parallel, **_OPTIONS, **extra)(f))
         dispatcher._ppc_marl_uncounted = not extra["_nrt"]
-        return dispatcher
+        return _one_specialization_per_type(dispatcher)
 
     return wrap if fn is None else wrap(fn)
+
+
+def _one_specialization_per_type(dispatcher):
+    """Called from another kernel, ``dispatcher`` compiles for the plain types of the
+    arguments: numba types a constant argument (``False``, ``2``) as a literal and
+    would compile, and cache, one more copy of the kernel for every constant passed."""
+    resolve = dispatcher.get_call_template
+
+    def get_call_template(args, kws):
+        plain = {k: types.unliteral(v) for k, v in kws.items()}
+        return resolve(tuple(types.unliteral(a) for a in args), plain)
+
+    dispatcher.get_call_template = get_call_template
+    return dispatcher
 
 
 def _holds_array(ty) -> bool:

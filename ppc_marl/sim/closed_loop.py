@@ -400,7 +400,7 @@ def _rk4_period(b, t0, law, own, batch, setup, w) -> bool:
         if not finish_step(x):
             mark_diverged(monitor, b, t_end)
             return False
-        track(x, t_end, b, setup, monitor, w)
+        track(x, t_end, b, setup, monitor, w, False)
         if own:
             track_own(x, t_end, b, law, setup, monitor, w)
     return True

@@ -57,7 +57,7 @@ def start_copy(b, given, spec, batch, setup, w) -> bool:
                 gust[i, c] = 0.0
     state.periods[b] = 0
     reset_monitor(batch.monitor, b)
-    track(x, 0.0, b, setup, batch.monitor, w)
+    track(x, 0.0, b, setup, batch.monitor, w, False)
     return True
 
 

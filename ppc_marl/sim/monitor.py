@@ -73,7 +73,7 @@ def reset_monitor(monitor, b) -> None:
 
 
 @kernel(internal=True)
-def track(x, t, b, setup, monitor, w, euler_known=False) -> bool:
+def track(x, t, b, setup, monitor, w, euler_known) -> bool:
     """Bookkeeping of copy ``b`` at state ``x`` (N, NX) and time ``t`` [s].
 
     Leaves the edge errors, envelopes and Euler angles of ``x`` in the work arrays
