@@ -54,6 +54,9 @@ __all__ = [
     "rhs",
     "rhs_with_euler",
     "rhs_near",
+    "rhs_given",
+    "EULER_GIVEN",
+    "EULER_NEAR",
     "euler_rows",
     "euler_rows_near",
     "rhs_at_time",
@@ -234,6 +237,18 @@ def rhs_near(x, base, u, amp, euler, plant, gust, gravity, out) -> None:
     them by :func:`~ppc_marl.core.kinematics.euler_near` (a few multiplications instead of
     three inverse trigonometric calls per agent; equal to rounding)."""
     _rhs_body(x, u, amp, euler, 2, base, plant, gust, gravity, out)
+
+
+#: ``rhs_given``'s ``mode``: the angles in ``euler`` are those of ``x`` / of ``base``.
+EULER_GIVEN, EULER_NEAR = 1, 2
+
+
+@kernel(internal=True)
+def rhs_given(x, u, amp, euler, mode, base, plant, gust, gravity, out) -> None:
+    """:func:`rhs_with_euler` (``mode`` ``EULER_GIVEN``) or :func:`rhs_near`
+    (``EULER_NEAR``, the stage ``x`` of the step from ``base``) with ``mode`` a run-time
+    argument: the closed loop's stages call this one kernel, compiled once, not two."""
+    _rhs_body(x, u, amp, euler, mode, base, plant, gust, gravity, out)
 
 
 @kernel

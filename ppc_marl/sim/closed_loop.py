@@ -34,12 +34,13 @@ from numba import prange
 
 from ..core.arrays import copy1, copy2, fill1
 from ..core.dynamics import (
+    EULER_GIVEN,
+    EULER_NEAR,
     euler_rows,
     euler_rows_near,
     finish_step,
     gust_update,
-    rhs_near,
-    rhs_with_euler,
+    rhs_given,
     sinusoid_factors,
 )
 from ..core.envelopes import edge_margins
@@ -228,13 +229,14 @@ def _rk4_held(x, t, dt, plant, gust, physics, w, have_euler) -> None:
     _advance_sinusoid(plant, w.amp, 2)
     if not have_euler:
         euler_rows(x, w.euler)
-    rhs_with_euler(x, u, w.amp[0], w.euler, plant, gust, g, k[0])
+    rhs_given(x, u, w.amp[0], w.euler, EULER_GIVEN, x, plant, gust, g, k[0])
     for st in range(1, 4):
         h = dt if st == 3 else 0.5 * dt
         for i in range(x.shape[0]):
             for c in range(NX):
                 xs[i, c] = x[i, c] + h * k[st - 1, i, c]
-        rhs_near(xs, x, u, w.amp[2 if st == 3 else 1], w.euler, plant, gust, g, k[st])
+        amp = w.amp[2 if st == 3 else 1]
+        rhs_given(xs, u, amp, w.euler, EULER_NEAR, x, plant, gust, g, k[st])
     for i in range(x.shape[0]):
         for c in range(NX):
             xs[i, c] = x[i, c]
@@ -355,16 +357,8 @@ def _stage(x, t, st, b, law, batch, setup, w) -> int:
     nsat = saturate(w.act[U], setup.physics.u_max)
     plant = batch.plant[b]
     sinusoid_factors(plant, t, w.amp[st])
-    rhs_with_euler(
-        x,
-        w.act[U],
-        w.amp[st],
-        w.euler,
-        plant,
-        batch.state.gust[b],
-        setup.physics.gravity,
-        w.stage[st],
-    )
+    gust, g = batch.state.gust[b], setup.physics.gravity
+    rhs_given(x, w.act[U], w.amp[st], w.euler, EULER_GIVEN, x, plant, gust, g, w.stage[st])
     return nsat
 
 
