@@ -358,7 +358,8 @@ def run_bench(
     """Run the benchmarks, print a table and write JSON to ``out`` (None: don't write).
 
     ``benchmarl``: also BenchMARL MAPPO on this env and on VMAS ``navigation`` with the
-    same settings (about 5 minutes each at the full settings).
+    same settings, two runs a side in ABBA order (about 4 minutes each at the full
+    settings).
     """
     pairs = 6 if quick else 20  # bursts per side, taking turns
     burst = 0.5
@@ -498,38 +499,48 @@ def _torchrl_rows(res: dict, rows: list, pairs: int, burst: float, copies: int) 
         rows.append(("  ratio FormationTorchRLEnv / VmasEnv (target >= 2)", trl["ratio"], "x"))
 
 
+def _benchmarl_run(task: str, frames: int, per_batch: int, envs: int) -> dict | str:
+    """One BenchMARL MAPPO run in a fresh process: its result, or the error's tail."""
+    # our kernels come from the cache, as in any run after the first (not timed)
+    warm = (
+        "import ppc_marl; ppc_marl.FormationTorchRLEnv('default', n_copies=2).rollout(3); "
+        if task == "formation"
+        else ""
+    )
+    code = (
+        f"import json, tempfile; {warm}from ppc_marl.rl.benchmarl_run import run_benchmarl; "
+        f"r = run_benchmarl(max_frames={frames}, frames_per_batch={per_batch}, "
+        f"envs_per_worker={envs}, task={task!r}, out=tempfile.mkdtemp()); "
+        "r.pop('experiment'); print(json.dumps(r))"
+    )
+    env = {**os.environ, "PPC_MARL_QUIET": "1"}
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    if proc.returncode != 0:
+        return proc.stderr.strip()[-120:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
 def _benchmarl_rows(res: dict, rows: list, quick: bool) -> None:
     """BenchMARL MAPPO frames/s, training included, on this env and on VMAS navigation
-    (4 agents), one after the other, each in a fresh process, with the same settings
-    (our kernels loaded from the cache, not compiled, in the timed run)."""
+    (4 agents) with the same settings, each run in a fresh process (our kernels loaded
+    from the cache, not compiled, in the timed run). Two runs a side in ABBA order (this
+    env, VMAS, VMAS, this env): a run takes minutes, and the host's speed drifts over
+    that time by more than the difference measured."""
     frames, per_batch, envs = (12_000, 6_000, 60) if quick else (120_000, 60_000, 600)
-    got = {}
-    for task in ("formation", "vmas_navigation"):
-        # our kernels come from the cache, as in any run after the first (not timed)
-        warm = (
-            "import ppc_marl; ppc_marl.FormationTorchRLEnv('default', n_copies=2).rollout(3); "
-            if task == "formation"
-            else ""
-        )
-        code = (
-            f"import json, tempfile; {warm}from ppc_marl.rl.benchmarl_run import run_benchmarl; "
-            f"r = run_benchmarl(max_frames={frames}, frames_per_batch={per_batch}, "
-            f"envs_per_worker={envs}, task={task!r}, out=tempfile.mkdtemp()); "
-            "r.pop('experiment'); print(json.dumps(r))"
-        )
-        env = {**os.environ, "PPC_MARL_QUIET": "1"}
-        proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
-        if proc.returncode != 0:
-            rows.append(
-                (f"BenchMARL MAPPO on {task}: failed ({proc.stderr.strip()[-120:]})", None, "")
-            )
+    got: dict = {"formation": [], "vmas_navigation": []}
+    for task in ("formation", "vmas_navigation", "vmas_navigation", "formation"):
+        run = _benchmarl_run(task, frames, per_batch, envs)
+        if isinstance(run, str):
+            rows.append((f"BenchMARL MAPPO on {task}: failed ({run})", None, ""))
             return
-        got[task] = json.loads(proc.stdout.strip().splitlines()[-1])
+        got[task].append(run)
     res["benchmarl_mappo"] = {"frames": frames, "frames_per_batch": per_batch, "envs": envs, **got}
-    ours, vmas = got["formation"]["frames_per_second"], got["vmas_navigation"]["frames_per_second"]
-    rows.append(
-        (f"BenchMARL MAPPO, {envs} envs, {per_batch} frames/batch: this env", ours, "frames/s")
+    ours, vmas = (
+        float(np.mean([r["frames_per_second"] for r in got[t]]))
+        for t in ("formation", "vmas_navigation")
     )
+    label = f"BenchMARL MAPPO, {envs} envs, {per_batch} frames/batch, mean of 2 runs (ABBA)"
+    rows.append((f"{label}: this env", ours, "frames/s"))
     rows.append(("  same on VMAS navigation, 4 agents", vmas, "frames/s"))
     rows.append(("  ratio (target >= 1)", ours / vmas, "x"))
 
