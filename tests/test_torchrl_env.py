@@ -213,6 +213,19 @@ def test_exported_benchmarl_actor_is_the_policy_and_is_judged(tmp_path):
         ppc_marl.evaluate(str(export), "star_n5", episodes=1)
 
 
+def test_benchmarl_task_gives_the_trees_largest_degree_of_slots_unless_told():
+    pytest.importorskip("benchmarl", reason="the torchrl extra")
+    from ppc_marl.rl.benchmarl_task import task_options
+
+    assert task_options({"scenario": "default", "max_cycles": 9}) == (
+        "default",
+        {"max_cycles": 9, "n_slots": 2},  # a chain
+    )
+    assert task_options({"scenario": "star_n5"})[1] == {"n_slots": 4}  # a hub of 4
+    assert task_options({"scenario": "default", "n_slots": 4})[1] == {"n_slots": 4}
+    assert task_options({})[0] == "default"
+
+
 def test_benchmarl_script_rejects_bad_arguments(tmp_path, capsys):
     pytest.importorskip("benchmarl", reason="the torchrl extra")
     from ppc_marl.rl.benchmarl_run import main
