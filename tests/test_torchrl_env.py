@@ -147,8 +147,12 @@ def test_pettingzoo_wrapper_takes_the_env_without_glue(scenario):
 
     env = PettingZooWrapper(ppc_marl.parallel_env(scenario), use_mask=False)
     check_env_specs(env)
-    td = env.rollout(5)
-    assert td["next", "agent", "info", "cost"].shape[:2] == (5, env.group_map["agent"].__len__())
+    env.set_seed(0)
+    torch.manual_seed(0)  # the rollout's random actions
+    td = env.rollout(5)  # random full-force actions may end a 100-body episode sooner
+    assert 1 <= td.shape[0] <= 5
+    n = len(env.group_map["agent"])
+    assert td["next", "agent", "info", "cost"].shape[:2] == (td.shape[0], n)
 
 
 # ---------------------------------------------------------------------------- BenchMARL
