@@ -237,3 +237,10 @@ def test_benchmarl_script_rejects_bad_arguments(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["--max-frames", "10", "--frames-per-batch", "300", "--out", str(tmp_path)])
     assert "--max-frames (10) must be at least --frames-per-batch (300)" in capsys.readouterr().err
+    for flag in (["--n-slots", "2"], ["--export", str(tmp_path / "actor")]):
+        out = tmp_path / f"refused{flag[0]}"
+        argv = ["--max-frames", "600", "--task", "vmas_navigation", *flag, "--out", str(out)]
+        with pytest.raises(SystemExit):
+            main(argv)
+        assert f"{flag[0]} needs the formation task" in capsys.readouterr().err
+        assert not out.exists()  # refused before anything was written

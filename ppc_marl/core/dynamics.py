@@ -52,9 +52,8 @@ __all__ = [
     "euler_batch",
     "sinusoid_factors",
     "rhs",
-    "rhs_with_euler",
-    "rhs_near",
     "rhs_given",
+    "EULER_COMPUTED",
     "EULER_GIVEN",
     "EULER_NEAR",
     "euler_rows",
@@ -154,6 +153,11 @@ def sinusoid_factors(plant, t, amp) -> None:
         amp[i] = plant[i, P_AMP] * math.sin(plant[i, P_FREQ] * t)
 
 
+#: How :func:`_rhs_body` has the ZYX angles of ``x`` (its ``mode``): computed from ``x``,
+#: given in ``euler``, or near those in ``euler`` of the nearby state ``base``.
+EULER_COMPUTED, EULER_GIVEN, EULER_NEAR = 0, 1, 2
+
+
 @kernel(inline=True)
 def _rhs_body(x, u, amp, euler, mode, base, plant, gust, gravity, out) -> None:
     """Right-hand side of ``eq:system`` for one team: ``out = dx/dt`` (N, NX).
@@ -162,9 +166,10 @@ def _rhs_body(x, u, amp, euler, mode, base, plant, gust, gravity, out) -> None:
     ----------
     x : (N, NX) state; u : (N, 6) generalized force ``(f [N], tau [N m])``;
     amp : (N,) sinusoid factors at this time (:func:`sinusoid_factors`);
-    euler, mode, base : how the ZYX angles of ``x`` are had: ``mode`` 0 computed,
-    1 given in ``euler`` (N, 3), 2 from ``euler``, the angles of the nearby state
-    ``base`` (N, NX) (an RK4 stage's base, :func:`~ppc_marl.core.kinematics.euler_near`);
+    euler, mode, base : how the ZYX angles of ``x`` are had: ``EULER_COMPUTED``,
+    ``EULER_GIVEN`` in ``euler`` (N, 3), ``EULER_NEAR`` from ``euler``, the angles of
+    the nearby state ``base`` (N, NX) (an RK4 stage's base,
+    :func:`~ppc_marl.core.kinematics.euler_near`);
     plant : (N, PLANT.width) team parameters; gust : (N, 6) held gust;
     gravity : [m/s^2]; out : (N, NX), written.
     """
@@ -178,9 +183,9 @@ def _rhs_body(x, u, amp, euler, mode, base, plant, gust, gravity, out) -> None:
         a = amp[i]
         if a != 0.0:
             a1, a2 = plant[i, P_A1], plant[i, P_A2]
-            if mode == 1:
+            if mode == EULER_GIVEN:
                 phi, theta, psi = euler[i, 0], euler[i, 1], euler[i, 2]
-            elif mode == 2:
+            elif mode == EULER_NEAR:
                 phi, theta, psi = euler_near(
                     qw, qx, qy, qz, base[i, 3], base[i, 4], base[i, 5], base[i, 6],
                     euler[i, 0], euler[i, 1], euler[i, 2],
@@ -221,33 +226,18 @@ def _rhs_body(x, u, amp, euler, mode, base, plant, gust, gravity, out) -> None:
 @kernel
 def rhs(x, u, amp, plant, gust, gravity, out) -> None:
     """Right-hand side of ``eq:system`` (``_rhs_body``), Euler angles computed as needed."""
-    _rhs_body(x, u, amp, out, 0, x, plant, gust, gravity, out)
-
-
-@kernel
-def rhs_with_euler(x, u, amp, euler, plant, gust, gravity, out) -> None:
-    """Right-hand side of ``eq:system`` with the ZYX angles of ``x`` given (N, 3)."""
-    _rhs_body(x, u, amp, euler, 1, x, plant, gust, gravity, out)
-
-
-@kernel
-def rhs_near(x, base, u, amp, euler, plant, gust, gravity, out) -> None:
-    """Right-hand side of ``eq:system`` at an RK4 stage ``x`` of the step from ``base``
-    (N, NX), whose ZYX angles ``euler`` (N, 3) are known: the stage's angles follow from
-    them by :func:`~ppc_marl.core.kinematics.euler_near` (a few multiplications instead of
-    three inverse trigonometric calls per agent; equal to rounding)."""
-    _rhs_body(x, u, amp, euler, 2, base, plant, gust, gravity, out)
-
-
-#: ``rhs_given``'s ``mode``: the angles in ``euler`` are those of ``x`` / of ``base``.
-EULER_GIVEN, EULER_NEAR = 1, 2
+    _rhs_body(x, u, amp, out, EULER_COMPUTED, x, plant, gust, gravity, out)
 
 
 @kernel(internal=True)
 def rhs_given(x, u, amp, euler, mode, base, plant, gust, gravity, out) -> None:
-    """:func:`rhs_with_euler` (``mode`` ``EULER_GIVEN``) or :func:`rhs_near`
-    (``EULER_NEAR``, the stage ``x`` of the step from ``base``) with ``mode`` a run-time
-    argument: the closed loop's stages call this one kernel, compiled once, not two."""
+    """Right-hand side of ``eq:system`` with the ZYX angles known, ``mode`` a run-time
+    argument (the closed loop's stages call this one kernel, compiled once):
+    ``EULER_GIVEN``, ``euler`` (N, 3) holds the angles of ``x``; ``EULER_NEAR``, ``x`` is
+    an RK4 stage of the step from ``base`` (N, NX), whose angles ``euler`` holds, and the
+    stage's follow from them by :func:`~ppc_marl.core.kinematics.euler_near` (a few
+    multiplications instead of three inverse trigonometric calls per agent; equal to
+    rounding)."""
     _rhs_body(x, u, amp, euler, mode, base, plant, gust, gravity, out)
 
 

@@ -112,6 +112,9 @@ def run_benchmarl(
     algorithms = {"mappo": MappoConfig, "ippo": IppoConfig}
     if algorithm not in algorithms:
         raise ValueError(f"--algorithm must be one of {sorted(algorithms)}, got {algorithm!r}")
+    for flag, given in (("--n-slots", n_slots is not None), ("--export", export is not None)):
+        if given and task != "formation":
+            raise ValueError(f"{flag} needs the formation task")
     if max_frames < frames_per_batch:
         raise ValueError(
             f"--max-frames ({max_frames}) must be at least --frames-per-batch ({frames_per_batch})"
@@ -135,13 +138,9 @@ def run_benchmarl(
         setattr(target, name, value)
     the_task = _task(task, scenario)
     if n_slots is not None:
-        if task != "formation":
-            raise ValueError("--n-slots needs the formation task")
         the_task.config["n_slots"] = int(n_slots)
     callbacks = []
     if export is not None:
-        if task != "formation":
-            raise ValueError("--export needs the formation task")
         from ..scenario.loading import load_scenario
         from .benchmarl_task import task_options
 

@@ -12,8 +12,9 @@ gives each agent exactly as many neighbour slots as the tree's largest degree
 (:func:`task_options`): the env's default pads every observation to 4 slots (so that
 one observation size fits several scenarios), and on ``default`` (a chain) those two
 padding slots are 34 entries that are always zero and that the networks would read and
-learn from in every gradient step (BenchMARL MAPPO at 60,000 frames per batch: 620
-frames/s with the tight 50 entries, 504 with the padded 84). An actor trained so is
+learn from in every gradient step (BenchMARL MAPPO at 60,000 frames per batch, three
+batches: 533 frames/s with the tight 50 entries, 491 with the padded 84). An actor
+trained so is
 judged on the env's wider observation by reading only its first slots
 (:func:`ppc_marl.evaluation.policy_spec.narrowed_to`), which is exact: slots come in
 the agent's incident-edge order and the padding goes last.
