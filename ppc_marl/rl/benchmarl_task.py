@@ -18,6 +18,11 @@ trained so is
 judged on the env's wider observation by reading only its first slots
 (:func:`ppc_marl.evaluation.policy_spec.narrowed_to`), which is exact: slots come in
 the agent's incident-edge order and the padding goes last.
+
+The task's env is :class:`FormationTorchRLEnv` without the keys no BenchMARL algorithm
+reads (:data:`UNREAD`: the termination code and the truncation flag): BenchMARL keeps
+every key of the collected frames in its buffer and indexes each one again for every
+minibatch it trains on.
 """
 
 from __future__ import annotations
@@ -26,13 +31,19 @@ from pathlib import Path
 
 from benchmarl.environments.common import Task, TaskClass
 from torchrl.data import Composite
+from torchrl.envs import ExcludeTransform, TransformedEnv
 
 from .torchrl_env import GROUP, FormationTorchRLEnv
 
-__all__ = ["FormationTask", "FormationTaskClass", "CONFIG", "task_options"]
+__all__ = ["FormationTask", "FormationTaskClass", "CONFIG", "UNREAD", "task_options"]
 
 #: The shipped task config.
 CONFIG = Path(__file__).with_name("conf") / "formation.yaml"
+
+#: Keys of the env that no BenchMARL algorithm reads, left out of the task's env (150
+#: minibatches x 45 passes index every stored key per 60,000-frame batch with MAPPO's
+#: defaults). An episode's end is still in ``done`` and ``terminated``.
+UNREAD = ("reason", "truncated")
 
 
 def task_options(config: dict) -> tuple[str, dict]:
@@ -52,9 +63,14 @@ class FormationTaskClass(TaskClass):
 
     def get_env_fun(self, num_envs, continuous_actions, seed, device):
         scenario, options = task_options(self.config)
-        return lambda: FormationTorchRLEnv(
-            scenario, n_copies=num_envs, seed=seed, device=device, **options
-        )
+
+        def make():
+            env = FormationTorchRLEnv(
+                scenario, n_copies=num_envs, seed=seed, device=device, **options
+            )
+            return TransformedEnv(env, ExcludeTransform(*UNREAD))
+
+        return make
 
     def supports_continuous_actions(self) -> bool:
         return True
