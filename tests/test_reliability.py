@@ -528,6 +528,21 @@ def test_guarantee_map_counts_a_diverged_cell_as_violated():
     assert by_scale[1.0] == 0.0  # the default scenario's own disturbance is held
 
 
+def test_judge_worker_processes_compute_on_one_thread_each():
+    """The guarantee map's two workers take a core each: neither may start numba's (or
+    torch's) team of threads on top, as a batch of 16 copies or more would."""
+    import numba
+
+    from ppc_marl.evaluation.judge import worker_pool
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("one core: numba has no team of threads to start")
+    with worker_pool(2) as pool:
+        assert pool.apply(numba.get_num_threads) == 1
+        torch = pytest.importorskip("torch")
+        assert pool.apply(torch.get_num_threads) == 1
+
+
 def test_check_env_names_pettingzoos_bare_assertion(tmp_path):
     """PettingZoo's max_cycles_test asserts without a message when an episode ends before
     max_cycles (here: the bodies diverge); check_env names the group and the test."""

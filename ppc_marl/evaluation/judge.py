@@ -70,10 +70,7 @@ def guarantee_map(
     if backend == "ray":
         out = _ray_map(_map_cell, [(c,) for c in cells], progress)
     elif workers > 1:
-        import multiprocessing as mp
-
-        ctx = mp.get_context("spawn")
-        with ctx.Pool(workers, initializer=_torch_threads_one) as pool:
+        with worker_pool(workers) as pool:
             for res in pool.imap(_map_cell, cells):
                 out.append(res)
                 if progress:
@@ -110,7 +107,7 @@ def _ray_map(fn, arg_tuples: list, progress=None) -> list:
 
 def _in_ray_worker(fn):
     def run(*args):
-        _torch_threads_one()
+        _one_thread_each()
         return fn(*args)
 
     run.__name__ = fn.__name__
@@ -122,7 +119,20 @@ def _evaluate_spec(spec, scn_name: str, episodes: int, seed: int, on_error: str)
     return evaluate(spec, scn_name, episodes, seed, trace=True, on_error=on_error)
 
 
-def _torch_threads_one() -> None:
+def worker_pool(workers: int):
+    """The judge's local worker processes (spawned; one compute thread each)."""
+    import multiprocessing as mp
+
+    return mp.get_context("spawn").Pool(workers, initializer=_one_thread_each)
+
+
+def _one_thread_each() -> None:
+    """A worker process of the judge computes on one thread (numba's and torch's): the
+    workers already take one core each, and a batch of 16 copies or more would
+    otherwise start numba's parallel team of threads in every worker."""
+    import numba
+
+    numba.set_num_threads(1)
     try:
         import torch
 
