@@ -230,6 +230,24 @@ def test_benchmarl_task_gives_the_trees_largest_degree_of_slots_unless_told():
     assert task_options({})[0] == "default"
 
 
+def test_benchmarl_task_leaves_out_the_keys_no_algorithm_reads():
+    pytest.importorskip("benchmarl", reason="the torchrl extra")
+    from torchrl.envs import Compose, TransformedEnv
+    from torchrl.envs.utils import check_env_specs
+
+    from ppc_marl.rl.benchmarl_task import UNREAD, FormationTask
+
+    task = FormationTask.FORMATION.get_from_yaml()
+    env = task.get_env_fun(num_envs=2, continuous_actions=True, seed=0, device="cpu")()
+    assert {"reason", "truncated"} <= set(env.rollout(2).keys(True, True))  # the env has them
+    seen = TransformedEnv(env, Compose(*task.get_env_transforms(env)))
+    check_env_specs(seen)
+    keys = set(seen.rollout(2).keys(True, True))
+    for key in UNREAD:
+        assert key not in keys and ("next", key) not in keys
+    assert {("next", "done"), ("next", "terminated"), "state", ("next", "state")} <= keys
+
+
 def test_benchmarl_script_rejects_bad_arguments(tmp_path, capsys):
     pytest.importorskip("benchmarl", reason="the torchrl extra")
     from ppc_marl.rl.benchmarl_run import main

@@ -19,10 +19,10 @@ judged on the env's wider observation by reading only its first slots
 (:func:`ppc_marl.evaluation.policy_spec.narrowed_to`), which is exact: slots come in
 the agent's incident-edge order and the padding goes last.
 
-The task's env is :class:`FormationTorchRLEnv` without the keys no BenchMARL algorithm
-reads (:data:`UNREAD`: the termination code and the truncation flag): BenchMARL keeps
-every key of the collected frames in its buffer and indexes each one again for every
-minibatch it trains on.
+The task's env is :class:`FormationTorchRLEnv`, and its one env transform leaves out
+the keys no BenchMARL algorithm reads (:data:`UNREAD`: the termination code and the
+truncation flag): BenchMARL keeps every key of the collected frames in its buffer and
+indexes each one again for every minibatch it trains on.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from pathlib import Path
 
 from benchmarl.environments.common import Task, TaskClass
 from torchrl.data import Composite
-from torchrl.envs import ExcludeTransform, TransformedEnv
+from torchrl.envs import ExcludeTransform
 
 from .torchrl_env import GROUP, FormationTorchRLEnv
 
@@ -63,14 +63,12 @@ class FormationTaskClass(TaskClass):
 
     def get_env_fun(self, num_envs, continuous_actions, seed, device):
         scenario, options = task_options(self.config)
+        return lambda: FormationTorchRLEnv(
+            scenario, n_copies=num_envs, seed=seed, device=device, **options
+        )
 
-        def make():
-            env = FormationTorchRLEnv(
-                scenario, n_copies=num_envs, seed=seed, device=device, **options
-            )
-            return TransformedEnv(env, ExcludeTransform(*UNREAD))
-
-        return make
+    def get_env_transforms(self, env) -> list:
+        return [ExcludeTransform(*UNREAD)]
 
     def supports_continuous_actions(self) -> bool:
         return True
