@@ -153,14 +153,16 @@ def sinusoid_factors(plant, t, amp) -> None:
         amp[i] = plant[i, P_AMP] * math.sin(plant[i, P_FREQ] * t)
 
 
-#: How :func:`_rhs_body` has the ZYX angles of ``x`` (its ``mode``): computed from ``x``,
+#: How :func:`rhs_given` has the ZYX angles of ``x`` (its ``mode``): computed from ``x``,
 #: given in ``euler``, or near those in ``euler`` of the nearby state ``base``.
 EULER_COMPUTED, EULER_GIVEN, EULER_NEAR = 0, 1, 2
 
 
-@kernel(inline=True)
-def _rhs_body(x, u, amp, euler, mode, base, plant, gust, gravity, out) -> None:
-    """Right-hand side of ``eq:system`` for one team: ``out = dx/dt`` (N, NX).
+@kernel(internal=True)
+def rhs_given(x, u, amp, euler, mode, base, plant, gust, gravity, out) -> None:
+    """Right-hand side of ``eq:system`` for one team: ``out = dx/dt`` (N, NX), the way
+    the ZYX angles of ``x`` are had a run-time argument (every caller reaches this one
+    compiled kernel).
 
     Parameters
     ----------
@@ -169,7 +171,8 @@ def _rhs_body(x, u, amp, euler, mode, base, plant, gust, gravity, out) -> None:
     euler, mode, base : how the ZYX angles of ``x`` are had: ``EULER_COMPUTED``,
     ``EULER_GIVEN`` in ``euler`` (N, 3), ``EULER_NEAR`` from ``euler``, the angles of
     the nearby state ``base`` (N, NX) (an RK4 stage's base,
-    :func:`~ppc_marl.core.kinematics.euler_near`);
+    :func:`~ppc_marl.core.kinematics.euler_near`: a few multiplications instead of three
+    inverse trigonometric calls per agent, equal to rounding);
     plant : (N, PLANT.width) team parameters; gust : (N, 6) held gust;
     gravity : [m/s^2]; out : (N, NX), written.
     """
@@ -225,20 +228,8 @@ def _rhs_body(x, u, amp, euler, mode, base, plant, gust, gravity, out) -> None:
 
 @kernel
 def rhs(x, u, amp, plant, gust, gravity, out) -> None:
-    """Right-hand side of ``eq:system`` (``_rhs_body``), Euler angles computed as needed."""
-    _rhs_body(x, u, amp, out, EULER_COMPUTED, x, plant, gust, gravity, out)
-
-
-@kernel(internal=True)
-def rhs_given(x, u, amp, euler, mode, base, plant, gust, gravity, out) -> None:
-    """Right-hand side of ``eq:system`` with the ZYX angles known, ``mode`` a run-time
-    argument (the closed loop's stages call this one kernel, compiled once):
-    ``EULER_GIVEN``, ``euler`` (N, 3) holds the angles of ``x``; ``EULER_NEAR``, ``x`` is
-    an RK4 stage of the step from ``base`` (N, NX), whose angles ``euler`` holds, and the
-    stage's follow from them by :func:`~ppc_marl.core.kinematics.euler_near` (a few
-    multiplications instead of three inverse trigonometric calls per agent; equal to
-    rounding)."""
-    _rhs_body(x, u, amp, euler, mode, base, plant, gust, gravity, out)
+    """Right-hand side of ``eq:system`` (:func:`rhs_given`), Euler angles computed."""
+    rhs_given(x, u, amp, out, EULER_COMPUTED, x, plant, gust, gravity, out)
 
 
 @kernel
