@@ -311,11 +311,16 @@ def paper_run(method: str, rtol: float | None = None, atol: float | None = None)
     }
 
 
-def first_use(what: str) -> float:
+def first_use(what: str, t0: float | None = None) -> dict:
     """Import to the first PPC-driven ParallelEnv step, or to the first batched step of
-    1024 copies: seconds in this (fresh) process."""
-    t0 = time.perf_counter()
+    1024 copies, or to a first short ``simulate()``: seconds since ``t0`` (the child's
+    ``time.perf_counter()`` before it imported anything; default: now), whether kernels
+    compiled ahead of time were used, and the seconds numba compiled for."""
+    t0 = time.perf_counter() if t0 is None else t0
     import ppc_marl
+
+    from .core import aot
+    from .environments.kernels import wait_for_helpers
 
     if what == "parallel_env":
         env = ppc_marl.parallel_env("default")
@@ -328,7 +333,31 @@ def first_use(what: str) -> float:
         venv.step(np.zeros((venv.num_envs, 6), np.float32))
     elif what == "simulate":
         ppc_marl.simulate("paper_n4", duration=0.01)
-    return time.perf_counter() - t0
+    seconds = time.perf_counter() - t0
+    wait_for_helpers()  # a helper compiling the parallel step must not disturb what follows
+    return {
+        "seconds": seconds,
+        "ahead_of_time": bool(aot.exports()),
+        "jit_compile_s": ppc_marl.core.jit.compile_seconds(),
+    }
+
+
+def prepare_kernels() -> bool:
+    """Have the batched env's parallel step compiled (or loaded) before anything is timed:
+    with kernels compiled ahead of time, a process with an empty cache steps on one core
+    while a helper compiles it. True when the parallel step is in use afterwards."""
+    import ppc_marl
+
+    from .environments.engine import PARALLEL_MIN_COPIES
+    from .environments.kernels import wait_for_helpers
+
+    venv = ppc_marl.FormationBatchEnv("default", n_copies=PARALLEL_MIN_COPIES, seed=0)
+    venv.reset()
+    acts = np.zeros((venv.num_envs, 6), np.float32)
+    venv.step(acts)
+    wait_for_helpers()
+    venv.step(acts)
+    return venv.engine.kernels.parallel
 
 
 def peak_rss_mb(code: str) -> float:
@@ -337,9 +366,12 @@ def peak_rss_mb(code: str) -> float:
     return int(hwm.split()[1]) / 1024
 
 
-def _child(fn: str, *args, env: dict | None = None):
-    """Run ``fn(*args)`` of this module in a fresh process; its JSON result."""
-    code = f"import json; from ppc_marl.bench import {fn}; print(json.dumps({fn}(*{args!r})))"
+def _child(fn: str, *args, env: dict | None = None, timed: bool = False):
+    """Run ``fn(*args)`` of this module in a fresh process; its JSON result. ``timed``:
+    pass the child's ``time.perf_counter()`` from before its first import, last."""
+    start = "import time; t0 = time.perf_counter(); " if timed else ""
+    call = f"{fn}(*{args!r}, t0)" if timed else f"{fn}(*{args!r})"
+    code = f"{start}import json; from ppc_marl.bench import {fn}; print(json.dumps({call}))"
     res = subprocess.run(
         [sys.executable, "-c", code],
         capture_output=True,
@@ -368,6 +400,7 @@ def run_bench(
     flags = (" --quick" if quick else "") + (" --benchmarl" if benchmarl else "")
     res: dict = {"command": "ppc-marl bench" + flags, "machine": _machine()}
     _first_use_rows(res, rows)
+    res["parallel_step_ready"] = _child("prepare_kernels")
     _continuous_rows(res, rows)
     _env_rows(res, rows, pairs, burst, copies, quick)
     _scaling_and_memory_rows(res, rows)
@@ -387,9 +420,14 @@ def _first_use_rows(res: dict, rows: list) -> None:
     for what in ("parallel_env", "batch_env", "simulate"):
         with tempfile.TemporaryDirectory() as cache:  # each from an empty cache of its own
             env = {"PPC_MARL_CACHE_DIR": cache}
-            cold = _child("first_use", what, env=env)
-            warm = _child("first_use", what, env=env)
-        comp[what] = {"cold_cache_s": cold, "warm_cache_s": warm}
+            cold = _child("first_use", what, env=env, timed=True)
+            warm = _child("first_use", what, env=env, timed=True)
+        comp[what] = {
+            "cold_cache_s": cold["seconds"],
+            "warm_cache_s": warm["seconds"],
+            "ahead_of_time": cold["ahead_of_time"],
+            "cold_jit_compile_s": cold["jit_compile_s"],
+        }
     res["first_use"] = comp
     for what, label, target in (
         ("parallel_env", "first PPC-driven ParallelEnv step", 6),
@@ -398,7 +436,9 @@ def _first_use_rows(res: dict, rows: list) -> None:
     ):
         rows.append(
             (
-                f"import to {label}, empty cache" + (f" (target <= {target} s)" if target else ""),
+                f"import to {label}, empty cache"
+                + (" (AOT kernels)" if comp[what]["ahead_of_time"] else " (JIT only)")
+                + (f" (target <= {target} s)" if target else ""),
                 comp[what]["cold_cache_s"],
                 "s",
             )

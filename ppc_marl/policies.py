@@ -26,6 +26,7 @@ import numpy as np
 
 from .controllers import controller
 from .controllers.base import act_rows
+from .core.aot import choose, layout_key
 from .core.records import OWN, SLOT, LocalView
 
 __all__ = [
@@ -118,6 +119,7 @@ class ControllerPolicy(_ObsPolicy):
         k = max(self.layout.n_slots, 1)
         self._view = LocalView(np.zeros((k, SLOT.width)), np.zeros(OWN.width))
         self._held = np.zeros(3)
+        self._act = None  # (layout of the rows and indices, act_rows' build)
 
     @property
     def held_at_bound(self) -> int:
@@ -134,18 +136,12 @@ class ControllerPolicy(_ObsPolicy):
             self._rows_idx = idx if idx is self._all_idx else idx.copy()
         out = np.empty((rows.shape[0], 6))
         lay = self.layout
-        act_rows(
-            rows,
-            lay.own_size,
-            lay.n_slots,
-            self.params,
-            idx,
-            self._mem,
-            self.scale,
-            self._view,
-            out,
-            self._held,
-        )
+        args = (rows, lay.own_size, lay.n_slots, self.params, idx, self._mem, self.scale)
+        args += (self._view, out, self._held)
+        key = (layout_key(rows), layout_key(idx))
+        if self._act is None or self._act[0] != key:
+            self._act = (key, choose(act_rows, args))  # typed once: see core.aot
+        self._act[1](*args)
         return out
 
     def reset(self) -> None:

@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..core.aot import choose, layout_key
 from ..core.records import NX
 from ..core.rng import seeded_states
 from ..scenario.packing import new_batch, pack_sampling, pack_setup
 from ..task.actions import action_box
 from ..task.reward import N_TERMS, RewardWeights
 from ..task.termination import terminate_mask
+from .kernels import StepKernels
 from .step import (
     AGENT_OUT,
     CHUNKS,
@@ -21,7 +23,6 @@ from .step import (
     TaskSpec,
     start_range,
     step_parallel,
-    step_range,
 )
 
 __all__ = ["StepEngine", "PARALLEL_MIN_COPIES"]
@@ -83,7 +84,8 @@ class StepEngine:
         self.obs_dtype = np.dtype(obs_dtype)
         self.obs_size = None
         n, m = scn.n_agents, scn.n_edges
-        n, m = scn.n_agents, scn.n_edges
+        self._kernels = None  # StepKernels, chosen at the first step
+        self._start_build = None  # (task, obs layout, start_range's build)
         self._shapes = dict(
             agent=((b, n, AGENT_OUT.width), np.float64),
             terms=((b, N_TERMS, n), np.float64),
@@ -92,6 +94,11 @@ class StepEngine:
             flags=((b, m, 3), np.float64),
             copy=((b, COPY_OUT.width), np.int64),
         )
+
+    @property
+    def kernels(self) -> StepKernels | None:
+        """The step's builds (None before the first step)."""
+        return self._kernels
 
     @property
     def state(self):
@@ -121,6 +128,33 @@ class StepEngine:
         episode (``copy[:, C_FAILED]`` marks one whose formation could not be drawn).
         Every output array is fresh (the caller may keep them)."""
         b = self.n_copies
+        out, args = self.step_arguments(frozen, actions, size)
+        kernels = self._kernels_for(args)
+        if b >= PARALLEL_MIN_COPIES and kernels.parallel_ready(args):
+            step_parallel(min(b, CHUNKS), *args)
+        else:
+            kernels.serial(0, b, *args)
+        return out
+
+    def _kernels_for(self, args) -> StepKernels:
+        if self._kernels is None or not self._kernels.owns(args):
+            self._kernels = StepKernels(args)
+        return self._kernels
+
+    def _start_kernel(self, args):
+        """``start_range``'s build, typed again when the task record or the layout of the
+        caller's observation buffer changes."""
+        key = (args[5], layout_key(args[6]))
+        held = self._start_build
+        if held is None or held[0] is not key[0] or held[1] != key[1]:
+            held = self._start_build = (*key, choose(start_range, args))
+        return held[2]
+
+    def step_arguments(self, frozen, actions, size: int) -> tuple[StepOutput, tuple]:
+        """Fresh outputs and the arguments of the step kernels after the chunk bounds
+        (``frozen`` and ``actions`` made C-contiguous bool and float64: a compiled build
+        is chosen once for these types, see :class:`StepKernels`)."""
+        b = self.n_copies
         n = self.scenario.n_agents
         out = StepOutput(
             obs=np.empty((b, n, size), self.obs_dtype),
@@ -128,13 +162,11 @@ class StepEngine:
             term_x=np.empty((b, n, NX)),
             **{k: np.empty(shape, dtype) for k, (shape, dtype) in self._shapes.items()},
         )
-        inputs = StepInput(frozen, actions)
-        args = (inputs, *self.batch, *self.setup, self.spec, self.task, out)
-        if b >= PARALLEL_MIN_COPIES:
-            step_parallel(min(b, CHUNKS), *args)
-        else:
-            step_range(0, b, *args)
-        return out
+        inputs = StepInput(
+            np.ascontiguousarray(frozen, dtype=np.bool_).reshape(b),
+            np.ascontiguousarray(actions, dtype=np.float64).reshape(b, n, 6),
+        )
+        return out, (inputs, *self.batch, *self.setup, self.spec, self.task, out)
 
     def start(self, copies, obs: np.ndarray, given: bool = False) -> np.ndarray:
         """New episodes in ``copies`` (their first observations into ``obs`` (B, N, size));
@@ -143,5 +175,6 @@ class StepEngine:
         idx = np.ascontiguousarray(copies, dtype=np.int64)
         failed = np.zeros(len(idx), dtype=bool)
         if len(idx):
-            start_range(idx, bool(given), self.spec, self.batch, self.setup, self.task, obs, failed)
+            args = (idx, bool(given), self.spec, self.batch, self.setup, self.task, obs, failed)
+            self._start_kernel(args)(*args)
         return failed

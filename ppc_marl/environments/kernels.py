@@ -1,0 +1,142 @@
+"""Which build of the step and the episode start an engine calls.
+
+Where the install compiled them ahead of time (:mod:`ppc_marl.core.aot`), the engine
+calls those builds and a first step needs no compiling. Else it calls numba's JIT
+dispatchers, which compile on first use, as they always have.
+
+The parallel step (:func:`~ppc_marl.environments.step.step_parallel`, ``prange``)
+cannot be compiled ahead of time. A batched engine with compiled builds steps all its
+copies with the serial build until the JIT parallel kernel is in the on-disk cache.
+A helper process compiles it there (one core of two), taking a file lock so that
+processes started together compile it once. The engine loads it when the helper is
+done and steps on every core from then on, bit for bit as before (the parallel kernel
+runs the same serial body on chunks of copies).
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numba
+import numpy as np
+
+from ..core.aot import choose, load_cached
+from ..core.jit import cache_dir
+from .step import CHUNKS, step_parallel, step_range
+
+__all__ = ["StepKernels", "compile_parallel_step", "wait_for_helpers"]
+
+_helpers: dict[str, subprocess.Popen] = {}  # obs dtype -> the helper compiling for it
+
+
+class StepKernels:
+    """The builds for one engine's records: ``args`` are the step kernels' arguments
+    after the chunk bounds (:meth:`StepEngine.step_arguments`), whose records (all but
+    the first and the last) the engine owns and never changes in place of type.
+
+    ``serial`` is the compiled ``step_range`` where its signature matches, else the JIT
+    dispatcher. :meth:`parallel_ready` says whether to call ``step_parallel``.
+    """
+
+    def __init__(self, args):
+        self._records = args[1:-1]
+        self.serial = choose(step_range, (0, 1, *args))
+        self.compiled = self.serial is not step_range
+        # without a compiled serial step, the JIT parallel step compiles on first call
+        self._parallel = not self.compiled
+        self._failed = False
+
+    @property
+    def parallel(self) -> bool:
+        """Whether the engine steps large batches with the parallel kernel by now."""
+        return self._parallel
+
+    def owns(self, args) -> bool:
+        """Whether ``args`` carry the records these builds were chosen for."""
+        return all(a is b for a, b in zip(args[1:-1], self._records, strict=True))
+
+    def parallel_ready(self, args) -> bool:
+        """Whether the JIT parallel step runs without compiling: in this process or the
+        on-disk cache. If not, a helper process compiles it (once per process and dtype);
+        its result is loaded at the first call after the helper has ended."""
+        if self._parallel or self._failed:
+            return self._parallel
+        dtype = args[-1].obs.dtype.name
+        helper = _helpers.get(dtype)
+        if helper is not None and helper.poll() is None:
+            return False
+        self._parallel = load_cached(step_parallel, (CHUNKS, *args))
+        if not self._parallel:
+            if helper is None:
+                _helpers[dtype] = _start_helper(dtype)
+            else:  # it ended and its kernel does not match: stay serial
+                self._failed = True
+        return self._parallel
+
+
+def wait_for_helpers(timeout: float | None = None) -> None:
+    """Wait until the helper processes this process started have ended."""
+    for helper in _helpers.values():
+        try:
+            helper.wait(timeout)
+        except subprocess.TimeoutExpired:
+            pass
+
+
+def _start_helper(dtype: str) -> subprocess.Popen:
+    """A process compiling the parallel step into this process's cache directory."""
+    import ppc_marl
+
+    root = str(Path(ppc_marl.__file__).resolve().parents[1])
+    env = {
+        **os.environ,
+        "PPC_MARL_QUIET": "1",
+        "PPC_MARL_CACHE_DIR": str(cache_dir().parent),
+        "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")]),
+    }
+    if os.environ.get("PPC_MARL_QUIET", "") in ("", "0"):
+        print(
+            "ppc_marl: the parallel step compiles in a helper process (first run only, "
+            "cached); the batched env steps on one core until then",
+            file=sys.stderr,
+            flush=True,
+        )
+    code = f"from {__name__} import compile_parallel_step; compile_parallel_step({dtype!r})"
+    return subprocess.Popen(
+        [sys.executable, "-c", code],
+        env=env,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+
+
+def compile_parallel_step(dtype: str) -> None:
+    """Compile (or load) the JIT parallel step for observations of ``dtype`` into the
+    cache, holding a file lock in the cache directory while doing so."""
+    from ..scenario.loading import load_scenario
+    from ..task.reward import RewardWeights
+    from .engine import StepEngine
+
+    eng = StepEngine(
+        load_scenario("default"),
+        2,
+        weights=RewardWeights(),
+        team_reward=False,
+        terminate_on=(),
+        max_cycles=1,
+        n_slots=1,
+        observe_position=False,
+        obs_dtype=np.dtype(dtype),
+        autoreset=False,
+    )
+    n = eng.scenario.n_agents
+    _, args = eng.step_arguments(np.ones(2, bool), np.zeros((2, n, 6)), 64)
+    cache_dir().mkdir(parents=True, exist_ok=True)
+    with open(cache_dir() / "step_parallel.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        step_parallel.compile(tuple(numba.typeof(a) for a in (CHUNKS, *args)))
