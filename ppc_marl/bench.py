@@ -230,6 +230,8 @@ def _side_by_side(ours: tuple, theirs: tuple | None, pairs: int, burst: float) -
                 proc.wait()
     a = np.array(rates[0])
     out = {"ours": float(np.median(a)), "ours_best": float(a.max()), "bursts": pairs}
+    if theirs and procs[1] is None:
+        out["missing_peer"] = theirs[0]
     if rates[1]:
         b = np.array(rates[1])
         out |= {
@@ -505,6 +507,10 @@ def _env_rows(res: dict, rows: list, pairs: int, burst: float, copies: int, quic
         )
         rows.append(("  same ratio, terminate_on=()", noterm["ratio"], "x"))
     _torchrl_rows(res, rows, pairs, burst, copies)
+    missing = sorted({r["missing_peer"] for r in (par, vs, noterm) if "missing_peer" in r})
+    if missing:
+        note = f"peers not installed: {', '.join(missing)} (pip install '.[bench]')"
+        rows.append((note, None, ""))
 
     judge = _child("judge_overhead", 256 if quick else 1024, 100 if quick else 200)
     res["judge_overhead"] = judge
@@ -613,4 +619,5 @@ def _print_table(res: dict, rows: list) -> None:
     w = max(len(r[0]) for r in rows)
     print(f"{'benchmark':<{w}}  {'value':>12}  unit")
     for name, val, unit in rows:
-        print(f"{name:<{w}}  {val:>12.4g}  {unit}")
+        shown = "-" if val is None else f"{val:.4g}"
+        print(f"{name:<{w}}  {shown:>12}  {unit}")

@@ -171,6 +171,7 @@ def test_a_manifest_without_its_module_is_not_used(built, tmp_path):
 
 SWITCH = r"""
 import json, os, sys, tempfile, time
+sys.path.insert(0, sys.argv[3])  # the package under test, not the one in the working directory
 os.environ["PPC_MARL_CACHE_DIR"] = tempfile.mkdtemp()  # nothing compiled yet
 os.environ["PPC_MARL_QUIET"] = "1"
 import numpy as np
@@ -202,8 +203,14 @@ def test_batched_env_steps_serially_until_the_helper_compiled_the_parallel_kerne
     compiled serial kernel while a helper process compiles the parallel one; then it
     switches, and every observation equals a JIT-only run's bit for bit."""
     out = tmp_path / "obs.npy"
+    # a working directory holding another ppc_marl: the helper must not import that one
+    elsewhere = tmp_path / "elsewhere" / "ppc_marl"
+    elsewhere.mkdir(parents=True)
+    (elsewhere / "__init__.py").write_text("raise ImportError('not the package under test')\n")
+    root = str(Path(ppc_marl.__file__).resolve().parents[1])
     res = subprocess.run(
-        [sys.executable, "-c", SWITCH, str(built[0]), str(out)],
+        [sys.executable, "-c", SWITCH, str(built[0]), str(out), root],
+        cwd=elsewhere.parent,
         capture_output=True,
         text=True,
         timeout=900,

@@ -11,8 +11,8 @@ At run time :func:`choose` hands a caller the compiled build of a kernel when al
 these hold, and the JIT dispatcher otherwise:
 
 * the manifest's source hash equals :func:`ppc_marl.core.jit.source_hash` (the same
-  sources), and its numba and numpy versions are the running ones (the same code
-  generator: the builds then agree with the JIT bit for bit);
+  sources), its numba version is the running one (the same code generator: the builds
+  then agree with the JIT bit for bit) and its numpy has the running major version;
 * the extension module imports;
 * the types of the caller's arguments (``numba.typeof``) equal an exported signature.
   An ahead-of-time function does no type checks of its own (a wrong layout would read
@@ -79,8 +79,14 @@ def _load(folder: Path) -> dict:
         man = json.loads((folder / MANIFEST).read_text())
     except (OSError, ValueError):
         return {}
-    running = {"source_hash": source_hash(), "numba": numba.__version__, "numpy": np.__version__}
-    if any(man.get(k) != v for k, v in running.items()):
+    # the same numba generates the same code (bit for bit the JIT's); numpy only lends the
+    # C API of the argument unboxing, stable within a major version
+    numpy_major = str(man.get("numpy", "")).split(".")[0]
+    if (
+        man.get("source_hash") != source_hash()
+        or man.get("numba") != numba.__version__
+        or numpy_major != np.__version__.split(".")[0]
+    ):
         return {}
     suffix = importlib.machinery.EXTENSION_SUFFIXES[0]
     path = folder / f"{MODULE}{suffix}"

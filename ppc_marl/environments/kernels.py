@@ -25,7 +25,7 @@ import numba
 import numpy as np
 
 from ..core.aot import choose, load_cached
-from ..core.jit import cache_dir
+from ..core.jit import cache_dir, source_hash
 from .step import CHUNKS, step_parallel, step_range
 
 __all__ = ["StepKernels", "compile_parallel_step", "wait_for_helpers"]
@@ -105,9 +105,15 @@ def _start_helper(dtype: str) -> subprocess.Popen:
             file=sys.stderr,
             flush=True,
         )
-    code = f"from {__name__} import compile_parallel_step; compile_parallel_step({dtype!r})"
+    code = (
+        f"from {__name__} import compile_parallel_step; "
+        f"compile_parallel_step({dtype!r}, {source_hash()!r})"
+    )
+    # cwd=root: `python -c` puts the working directory first on sys.path, and the helper
+    # must import this package (its source hash names the cache directory)
     return subprocess.Popen(
         [sys.executable, "-c", code],
+        cwd=root,
         env=env,
         stdin=subprocess.DEVNULL,
         stdout=subprocess.DEVNULL,
@@ -115,9 +121,14 @@ def _start_helper(dtype: str) -> subprocess.Popen:
     )
 
 
-def compile_parallel_step(dtype: str) -> None:
+def compile_parallel_step(dtype: str, expected_hash: str | None = None) -> None:
     """Compile (or load) the JIT parallel step for observations of ``dtype`` into the
-    cache, holding a file lock in the cache directory while doing so."""
+    cache, holding a file lock in the cache directory while doing so; refuse when the
+    imported sources are not the ones of ``expected_hash`` (the caller's)."""
+    if expected_hash is not None and source_hash() != expected_hash:
+        raise RuntimeError(
+            f"the helper imported other sources ({source_hash()}, not {expected_hash})"
+        )
     from ..scenario.loading import load_scenario
     from ..task.reward import RewardWeights
     from .engine import StepEngine
