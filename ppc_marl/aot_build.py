@@ -104,6 +104,7 @@ def build(folder: str | Path) -> dict:
         "source_hash": source_hash(),
         "numba": numba.__version__,
         "numpy": np.__version__,
+        "cpu": aot.host_cpu(),
         "kernels": kernels,
     }
     (folder / aot.MANIFEST).write_text(json.dumps(manifest, indent=1))

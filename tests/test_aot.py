@@ -135,8 +135,8 @@ def test_other_argument_types_take_the_jit_kernel(compiled):
     assert aot.choose(step_range, (0.0, 4, *args)) is step_range  # a float bound
 
 
-@pytest.mark.parametrize("field", ["source_hash", "numba", "numpy"])
-def test_a_build_for_other_sources_or_versions_is_not_used(built, tmp_path, field):
+@pytest.mark.parametrize("field", ["source_hash", "numba", "numpy", "cpu"])
+def test_a_build_for_other_sources_versions_or_cpus_is_not_used(built, tmp_path, field):
     folder, manifest = built
     for path in folder.glob(f"{aot.MODULE}*"):
         shutil.copy(path, tmp_path / path.name)

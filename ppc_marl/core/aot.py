@@ -12,7 +12,8 @@ these hold, and the JIT dispatcher otherwise:
 
 * the manifest's source hash equals :func:`ppc_marl.core.jit.source_hash` (the same
   sources), its numba version is the running one (the same code generator: the builds
-  then agree with the JIT bit for bit) and its numpy has the running major version;
+  then agree with the JIT bit for bit), its numpy has the running major version and
+  its CPU (name and features) is this one (the builds use the host's instructions);
 * the extension module imports;
 * the types of the caller's arguments (``numba.typeof``) equal an exported signature.
   An ahead-of-time function does no type checks of its own (a wrong layout would read
@@ -72,6 +73,14 @@ def layout_key(a: np.ndarray) -> tuple:
     return (a.dtype, a.ndim, f.c_contiguous, f.f_contiguous, f.writeable, f.aligned)
 
 
+def host_cpu() -> str:
+    """The CPU the builds are for (``target_cpu="host"``, as the JIT): its name and
+    features. A module built on another CPU could use instructions this one lacks."""
+    import llvmlite.binding as llvm
+
+    return f"{llvm.get_host_cpu_name()} {llvm.get_host_cpu_features().flatten()}"
+
+
 def _load(folder: Path) -> dict:
     if os.environ.get("PPC_MARL_AOT", "1") == "0":
         return {}
@@ -86,6 +95,7 @@ def _load(folder: Path) -> dict:
         man.get("source_hash") != source_hash()
         or man.get("numba") != numba.__version__
         or numpy_major != np.__version__.split(".")[0]
+        or man.get("cpu") != host_cpu()
     ):
         return {}
     suffix = importlib.machinery.EXTENSION_SUFFIXES[0]
