@@ -35,8 +35,9 @@ _helpers: dict[str, subprocess.Popen] = {}  # obs dtype -> the helper compiling 
 
 class StepKernels:
     """The builds for one engine's records: ``args`` are the step kernels' arguments
-    after the chunk bounds (:meth:`StepEngine.step_arguments`), whose records (all but
-    the first and the last) the engine owns and never changes in place of type.
+    after the chunk bounds (:meth:`StepEngine.step_arguments`). The records among them
+    (all but the first and the last) belong to the engine, which may replace one (the
+    task record) but never changes an array's type inside one: :meth:`owns` tells.
 
     ``serial`` is the compiled ``step_range`` where its signature matches, else the JIT
     dispatcher. :meth:`parallel_ready` says whether to call ``step_parallel``.
