@@ -37,8 +37,7 @@ def record_first_steps() -> list[tuple[object, tuple]]:
     first batched step call from Python, once each (compiled by the JIT on the way)."""
     import ppc_marl
 
-    aot._record, aot._table = [], {}  # the JIT for every call: it gives the signatures
-    try:
+    with aot.recording() as calls:  # the JIT for every call: it gives the signatures
         env = ppc_marl.parallel_env("default")
         obs, _ = env.reset(seed=0)
         env.step(ppc_marl.PPCPolicy(env).act(obs))
@@ -47,14 +46,7 @@ def record_first_steps() -> list[tuple[object, tuple]]:
         venv = ppc_marl.FormationBatchEnv("default", n_copies=2, seed=0)
         venv.reset()
         venv.step(np.zeros((venv.num_envs, 6), np.float32))
-        seen = []
-        for kernel, types in aot._record:
-            if (kernel, types) not in seen:
-                seen.append((kernel, types))
-        return seen
-    finally:
-        aot._record = None
-        aot.use(None)
+    return list(dict.fromkeys(calls))  # once each, in order
 
 
 def _entries_source(calls) -> tuple[str, list]:
@@ -97,7 +89,7 @@ def build(folder: str | Path) -> dict:
         for export, entry, kernel, types in exports:
             signature = kernel.overloads[types].signature
             cc.export(export, signature)(getattr(entries, entry))
-            sig = "(" + ", ".join(str(t) for t in types) + ")"
+            sig = aot.signature_text(types)
             kernels.setdefault(kernel.py_func.__name__, []).append([sig, export])
         cc.compile()
     manifest = {

@@ -92,16 +92,16 @@ def test_parallel_env_and_ppc_on_compiled_kernels_equal_the_jit_bit_for_bit(buil
     aot.use(built[0])
     try:
         with_aot, env, pol = _parallel_env_run(400)  # crosses episode ends (autoreset off)
-        assert env.engine._kernels.compiled
-        assert env.engine._kernels.serial is not step_range
-        assert env.engine._start_build[2] is not start_range
+        assert env.engine.kernels.compiled
+        assert env.engine.kernels.serial is not step_range
+        assert env.engine.kernels.start_build is not start_range
         assert pol._act[1] is not act_rows
     finally:
         aot.use(None)
     aot.use(Path(tempfile.mkdtemp()))
     try:
         with_jit, env, pol = _parallel_env_run(400)
-        assert env.engine._kernels.serial is step_range and pol._act[1] is act_rows
+        assert env.engine.kernels.serial is step_range and pol._act[1] is act_rows
     finally:
         aot.use(None)
     assert np.array_equal(with_aot, with_jit)
@@ -111,13 +111,13 @@ def test_batched_env_serial_on_compiled_kernels_equals_the_jit_bit_for_bit(built
     aot.use(built[0])
     try:
         with_aot, venv = _batch_run(300, copies=8)  # below the parallel threshold
-        assert venv.engine._kernels.compiled
+        assert venv.engine.kernels.compiled
     finally:
         aot.use(None)
     aot.use(Path(tempfile.mkdtemp()))
     try:
         with_jit, venv = _batch_run(300, copies=8)
-        assert not venv.engine._kernels.compiled
+        assert not venv.engine.kernels.compiled
     finally:
         aot.use(None)
     assert np.array_equal(with_aot, with_jit)
@@ -129,7 +129,7 @@ def test_other_argument_types_take_the_jit_kernel(compiled):
     obs, venv = _batch_run(5, copies=4, obs_dtype=np.float64)
     assert obs.dtype == np.float64 and np.isfinite(obs).all()
     eng = venv.engine
-    assert eng._kernels.serial is step_range and eng._start_build[2] is start_range
+    assert eng.kernels.serial is step_range and eng.kernels.start_build is start_range
     args = eng.step_arguments(np.zeros(4, bool), np.zeros((4, 4, 6)), obs.shape[-1])[1]
     assert aot.choose(step_range, (0, 4, *args)) is step_range
     assert aot.choose(step_range, (0.0, 4, *args)) is step_range  # a float bound
@@ -146,7 +146,7 @@ def test_a_build_for_other_sources_versions_or_cpus_is_not_used(built, tmp_path,
         assert aot.exports() == {}
         env = ppc_marl.parallel_env("default")
         env.reset(seed=0)
-        assert env.engine._start_build[2] is start_range
+        assert env.engine.kernels.start_build is start_range
     finally:
         aot.use(None)
 
@@ -183,7 +183,7 @@ venv.reset()
 rng = np.random.default_rng(1)
 obs, serial, t0 = [], 0, time.perf_counter()
 def switched():
-    return venv.engine._kernels is not None and venv.engine._kernels._parallel
+    return venv.engine.kernels is not None and venv.engine.kernels.parallel
 while not switched() and time.perf_counter() - t0 < 600:
     a = rng.uniform(-1, 1, (venv.num_envs, 6)).astype(np.float32)
     obs.append(venv.step(a)[0])
@@ -192,7 +192,7 @@ for _ in range(20):
     a = rng.uniform(-1, 1, (venv.num_envs, 6)).astype(np.float32)
     obs.append(venv.step(a)[0])
 np.save(sys.argv[2], np.array(obs))
-print(json.dumps({"serial": serial, "parallel": venv.engine._kernels._parallel,
+print(json.dumps({"serial": serial, "parallel": venv.engine.kernels.parallel,
                   "compiled": ppc_marl.core.jit.compile_seconds()}))
 """
 

@@ -2,7 +2,7 @@
 
 numba's JIT compiles the kernels of a first ParallelEnv step and of a first batched
 step in about 17 s and 22 s on a 2-core machine (LLVM alone takes 6 s and 12 s of it).
-So the install's build step (``setup.py``, running :mod:`ppc_marl.core.aot_build`)
+So the install's build step (``setup.py``, running :mod:`ppc_marl.aot_build`)
 compiles those kernels with numba's ahead-of-time compiler ``numba.pycc`` into an
 extension module ``ppc_marl/_aot*.so``, for exactly the argument types that those first
 steps pass, and writes a manifest ``ppc_marl/_aot.json`` beside it.
@@ -30,6 +30,7 @@ build until a helper process has the JIT parallel kernel in the cache
 
 from __future__ import annotations
 
+import contextlib
 import importlib.machinery
 import importlib.util
 import json
@@ -45,11 +46,15 @@ from .jit import source_hash
 __all__ = [
     "MANIFEST",
     "MODULE",
+    "call",
     "choose",
     "exports",
+    "host_cpu",
     "layout_key",
     "load_cached",
-    "signature_of",
+    "recording",
+    "signature_text",
+    "types_of",
     "use",
 ]
 
@@ -62,9 +67,14 @@ _folder: Path | None = None  # None: the package's directory
 _record: list | None = None  # the build's list of (kernel, argument types) seen by choose
 
 
-def signature_of(args) -> str:
-    """The argument types of a call, as the manifest writes them."""
-    return "(" + ", ".join(str(numba.typeof(a)) for a in args) + ")"
+def types_of(args) -> tuple:
+    """numba's types of a call's arguments (what its dispatcher would compile for)."""
+    return tuple(numba.typeof(a) for a in args)
+
+
+def signature_text(types) -> str:
+    """Argument types as the manifest writes them."""
+    return "(" + ", ".join(str(t) for t in types) + ")"
 
 
 def layout_key(a: np.ndarray) -> tuple:
@@ -136,21 +146,41 @@ def choose(kernel, args):
     ``kernel`` itself where there is none. Type the arguments once and keep the result:
     typing them costs what numba's dispatcher spends on every call."""
     if _record is not None:
-        _record.append((kernel, tuple(numba.typeof(a) for a in args)))
+        _record.append((kernel, types_of(args)))
     builds = exports().get(kernel.py_func.__name__)
     if builds:
-        sig = signature_of(args)
+        sig = signature_text(types_of(args))
         for exported, fn in builds:
             if exported == sig:
                 return fn
     return kernel
 
 
+def call(kernel, *args):
+    """``kernel(*args)`` through :func:`choose`, typed on this call: for rare calls (a
+    formation draw) whose caller keeps no records between calls."""
+    return choose(kernel, args)(*args)
+
+
+@contextlib.contextmanager
+def recording():
+    """Within: every :func:`choose` returns the JIT dispatcher (compiled on the way) and
+    appends (kernel, argument types) to the yielded list. The build's source of
+    signatures."""
+    global _record, _table
+    _record, _table = [], {}
+    try:
+        yield _record
+    finally:
+        _record = None
+        use(None)
+
+
 def load_cached(dispatcher, args) -> bool:
     """Whether ``dispatcher`` has machine code for the types of ``args`` without compiling:
     already in this process, or loaded now from its on-disk cache (as numba's own
     ``Dispatcher.compile`` does before it compiles)."""
-    sig = tuple(numba.typeof(a) for a in args)
+    sig = types_of(args)
     if sig in dispatcher.overloads:
         return True
     with global_compiler_lock:

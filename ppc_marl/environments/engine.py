@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core.aot import choose, layout_key
 from ..core.records import NX
 from ..core.rng import seeded_states
 from ..scenario.packing import new_batch, pack_sampling, pack_setup
@@ -21,7 +20,6 @@ from .step import (
     StepInput,
     StepOutput,
     TaskSpec,
-    start_range,
     step_parallel,
 )
 
@@ -84,8 +82,7 @@ class StepEngine:
         self.obs_dtype = np.dtype(obs_dtype)
         self.obs_size = None
         n, m = scn.n_agents, scn.n_edges
-        self._kernels = None  # StepKernels, chosen at the first step
-        self._start_build = None  # (task, obs layout, start_range's build)
+        self._kernels = None  # StepKernels, for the records of the first start or step
         self._shapes = dict(
             agent=((b, n, AGENT_OUT.width), np.float64),
             terms=((b, N_TERMS, n), np.float64),
@@ -97,7 +94,7 @@ class StepEngine:
 
     @property
     def kernels(self) -> StepKernels | None:
-        """The step's builds (None before the first step)."""
+        """The builds the engine calls (None before its first start or step)."""
         return self._kernels
 
     @property
@@ -129,26 +126,21 @@ class StepEngine:
         Every output array is fresh (the caller may keep them)."""
         b = self.n_copies
         out, args = self.step_arguments(frozen, actions, size)
-        kernels = self._kernels_for(args)
+        kernels = self._builds()
+        serial = kernels.step(args)
         if b >= PARALLEL_MIN_COPIES and kernels.parallel_ready(args):
             step_parallel(min(b, CHUNKS), *args)
         else:
-            kernels.serial(0, b, *args)
+            serial(0, b, *args)
         return out
 
-    def _kernels_for(self, args) -> StepKernels:
-        if self._kernels is None or not self._kernels.owns(args):
-            self._kernels = StepKernels(args)
+    def _builds(self) -> StepKernels:
+        """The kernels' builds for the current records (chosen again if one was replaced:
+        ``max_cycles`` replaces the task record)."""
+        records = (self.batch, self.setup, self.spec, self.task)
+        if self._kernels is None or not self._kernels.owns(records):
+            self._kernels = StepKernels(records)
         return self._kernels
-
-    def _start_kernel(self, args):
-        """``start_range``'s build, typed again when the task record or the layout of the
-        caller's observation buffer changes."""
-        key = (args[5], layout_key(args[6]))
-        held = self._start_build
-        if held is None or held[0] is not key[0] or held[1] != key[1]:
-            held = self._start_build = (*key, choose(start_range, args))
-        return held[2]
 
     def step_arguments(self, frozen, actions, size: int) -> tuple[StepOutput, tuple]:
         """Fresh outputs and the arguments of the step kernels after the chunk bounds
@@ -176,5 +168,5 @@ class StepEngine:
         failed = np.zeros(len(idx), dtype=bool)
         if len(idx):
             args = (idx, bool(given), self.spec, self.batch, self.setup, self.task, obs, failed)
-            self._start_kernel(args)(*args)
+            self._builds().start(args)(*args)
         return failed

@@ -21,12 +21,11 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numba
 import numpy as np
 
-from ..core.aot import choose, load_cached
+from ..core.aot import choose, layout_key, load_cached, types_of
 from ..core.jit import cache_dir, source_hash
-from .step import CHUNKS, step_parallel, step_range
+from .step import CHUNKS, start_range, step_parallel, step_range
 
 __all__ = ["StepKernels", "compile_parallel_step", "wait_for_helpers"]
 
@@ -34,31 +33,53 @@ _helpers: dict[str, subprocess.Popen] = {}  # obs dtype -> the helper compiling 
 
 
 class StepKernels:
-    """The builds for one engine's records: ``args`` are the step kernels' arguments
-    after the chunk bounds (:meth:`StepEngine.step_arguments`). The records among them
-    (all but the first and the last) belong to the engine, which may replace one (the
-    task record) but never changes an array's type inside one: :meth:`owns` tells.
+    """The builds one engine calls, chosen for its ``records`` (its batch, setup, sampling
+    spec and task record, which it may replace but whose arrays never change type):
+    :meth:`owns` tells whether they are still the engine's.
 
-    ``serial`` is the compiled ``step_range`` where its signature matches, else the JIT
-    dispatcher. :meth:`parallel_ready` says whether to call ``step_parallel``.
+    The serial step is chosen at the first step, the episode start again whenever the
+    caller's observation buffer has another layout. :meth:`parallel_ready` says whether
+    to call ``step_parallel``.
     """
 
-    def __init__(self, args):
-        self._records = args[1:-1]
-        self.serial = choose(step_range, (0, 1, *args))
-        self.compiled = self.serial is not step_range
-        # without a compiled serial step, the JIT parallel step compiles on first call
-        self._parallel = not self.compiled
+    def __init__(self, records):
+        self._records = records
+        self.serial = None  # step_range's build, from the first step's arguments
+        self.compiled = False  # whether that is a build compiled ahead of time
+        self._parallel = False  # set at the first step (JIT only: the parallel step)
         self._failed = False
+        self._start = None  # (observation buffer layout, start_range's build)
 
     @property
     def parallel(self) -> bool:
         """Whether the engine steps large batches with the parallel kernel by now."""
         return self._parallel
 
-    def owns(self, args) -> bool:
-        """Whether ``args`` carry the records these builds were chosen for."""
-        return all(a is b for a, b in zip(args[1:-1], self._records, strict=True))
+    @property
+    def start_build(self):
+        """The build the last episode start called (None before one)."""
+        return None if self._start is None else self._start[1]
+
+    def owns(self, records) -> bool:
+        """Whether ``records`` are the ones these builds were chosen for."""
+        return all(a is b for a, b in zip(records, self._records, strict=True))
+
+    def step(self, args):
+        """The serial step's build for ``args`` (the step kernels' arguments after the
+        chunk bounds, :meth:`StepEngine.step_arguments`)."""
+        if self.serial is None:
+            self.serial = choose(step_range, (0, 1, *args))
+            self.compiled = self.serial is not step_range
+            # without a compiled serial step, the JIT parallel one compiles on first call
+            self._parallel = not self.compiled
+        return self.serial
+
+    def start(self, args):
+        """``start_range``'s build for ``args`` (``obs`` is the caller's, argument 6)."""
+        key = layout_key(args[6])
+        if self._start is None or self._start[0] != key:
+            self._start = (key, choose(start_range, args))
+        return self._start[1]
 
     def parallel_ready(self, args) -> bool:
         """Whether the JIT parallel step runs without compiling: in this process or the
@@ -79,13 +100,10 @@ class StepKernels:
         return self._parallel
 
 
-def wait_for_helpers(timeout: float | None = None) -> None:
+def wait_for_helpers() -> None:
     """Wait until the helper processes this process started have ended."""
     for helper in _helpers.values():
-        try:
-            helper.wait(timeout)
-        except subprocess.TimeoutExpired:
-            pass
+        helper.wait()
 
 
 def _start_helper(dtype: str) -> subprocess.Popen:
@@ -151,4 +169,4 @@ def compile_parallel_step(dtype: str, expected_hash: str | None = None) -> None:
     cache_dir().mkdir(parents=True, exist_ok=True)
     with open(cache_dir() / "step_parallel.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        step_parallel.compile(tuple(numba.typeof(a) for a in (CHUNKS, *args)))
+        step_parallel.compile(types_of((CHUNKS, *args)))

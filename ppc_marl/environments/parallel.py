@@ -16,7 +16,7 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils import wrappers
 from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
-from ..core.aot import choose
+from ..core import aot
 from ..core.dynamics import unpack_state
 from ..core.records import INIT, ME_WIN_MP, ME_WIN_MQ, Count
 from ..core.rng import seeded_states
@@ -337,8 +337,7 @@ class FormationParallelEnv(ParallelEnv):
         n = scn.n_agents
         f = np.zeros((n, INIT.width))
         if scn.is_sampled:
-            args = (stream, eng.spec, eng.setup.topo, f)
-            if not choose(sample_formation, args)(*args):
+            if not aot.call(sample_formation, stream, eng.spec, eng.setup.topo, f):
                 raise ValueError(f"scenario {scn.name!r}: could not sample a valid formation")
         else:
             f[:] = eng.spec.init

@@ -46,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-from ..core.aot import choose
+from ..core import aot
 from ..core.kinematics import wrap_angles
 from ..core.rng import state_from, store_state
 from ..core.sampling import sample_formation
@@ -717,8 +717,7 @@ def _sample_formation(scn: Scenario, rng: np.random.Generator) -> InitialState:
 
     st = state_from(rng)
     f = np.zeros((scn.n_agents, 12))
-    args = (st, pack_sampling(scn), pack_topology(scn), f)
-    ok = choose(sample_formation, args)(*args)
+    ok = aot.call(sample_formation, st, pack_sampling(scn), pack_topology(scn), f)
     store_state(rng, st)
     if not ok:
         raise ValueError(
