@@ -12,6 +12,10 @@ Everything that offers a choice of controller derives it from :data:`CONTROLLERS
 ``simulate``'s validation, the command line, the policies on observations
 (:func:`ppc_marl.policies.policy_for`) and the solve_ivp reference. A new controller is
 a module with the interface of :mod:`.base` and one line below (CONTRIBUTING.md).
+
+The judge's default policies (``ppc-marl evaluate`` without ``--policies``) are the
+controllers marked ``default_baseline=True``, in the table's order
+(:func:`default_policies`): registering a controller does not add it to them.
 """
 
 from __future__ import annotations
@@ -20,14 +24,27 @@ from ..sim.laws import register
 from . import gradient, ppc, zero
 from .base import Controller
 
-__all__ = ["CONTROLLERS", "Controller", "controller", "names"]
+__all__ = ["CONTROLLERS", "Controller", "controller", "default_policies", "names"]
 
 CONTROLLERS: dict[str, Controller] = {
     c.name: c
     for c in (
-        Controller("ppc", "the paper's prescribed performance protocol", ppc, own_envelope=True),
-        Controller("gradient", "distance gradient with damping, orientation consensus", gradient),
-        Controller("zero", "no force and no torque (falls under gravity)", zero),
+        Controller(
+            "ppc",
+            "the paper's prescribed performance protocol",
+            ppc,
+            own_envelope=True,
+            default_baseline=True,
+        ),
+        Controller(
+            "gradient",
+            "distance gradient with damping, orientation consensus",
+            gradient,
+            default_baseline=True,
+        ),
+        Controller(
+            "zero", "no force and no torque (falls under gravity)", zero, default_baseline=True
+        ),
     )
 }
 for _c in CONTROLLERS.values():
@@ -37,6 +54,12 @@ for _c in CONTROLLERS.values():
 def names() -> tuple[str, ...]:
     """The registered controllers' names."""
     return tuple(CONTROLLERS)
+
+
+def default_policies() -> tuple[str, ...]:
+    """The controllers the judge runs when no policies are named (``default_baseline``),
+    in the table's order (the reference, ``ppc``, first)."""
+    return tuple(c.name for c in CONTROLLERS.values() if c.default_baseline)
 
 
 def controller(name: str) -> Controller:

@@ -44,6 +44,10 @@ class Controller:
     module: ModuleType
     #: the controller has an envelope of its own (tracked by the monitor as level "v")
     own_envelope: bool = False
+    #: judged by default: one of ``ppc-marl evaluate``'s and ``run_evaluation``'s policies
+    #: when none are named (:func:`ppc_marl.controllers.default_policies`); a new
+    #: controller joins that list only by saying so here
+    default_baseline: bool = False
 
     def pack(self, scenario, **options):
         """The controller's compiled parameters for ``scenario`` (options validated)."""
