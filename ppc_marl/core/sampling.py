@@ -4,6 +4,17 @@ Every kernel draws from one stream array of :mod:`ppc_marl.core.rng` (NumPy's PC
 for bit), so the same seed gives the same episode wherever it is drawn; a ``Generator``
 caller converts with ``rng.state_from`` / ``rng.store_state``. Written with scalar loops
 (no array expressions): they compile in a fraction of the time.
+
+The formation is drawn in two stages. The first (``MAX_ATTEMPTS`` whole-formation
+attempts, each giving up at the first agent that finds no free place) is the original
+sampler, kept bit for bit: every seed it served draws the same formation as before. Its
+chance of success falls geometrically with the team size (a 1024-agent tree with max
+degree 4 lost about one seed in 40 after 200 attempts). Only when all of them failed does
+the second stage run, from where the stream then is: the tree is grown again agent by
+agent, and an agent that finds no free place next to its parent moves that parent
+(``MAX_MOVES`` times, its children drawn again each time) before the whole growth
+restarts (``MAX_GROWTHS`` times). Its failure means the constraints are, in practice,
+infeasible (``scenario.formation_feasibility`` names the field).
 """
 
 from __future__ import annotations
@@ -37,7 +48,15 @@ from .records import (
 )
 from .rng import bounded_uint32, standard_normal, uniform
 
-__all__ = ["sample_formation", "sample_plant", "MAX_ATTEMPTS", "MAX_TRIES"]
+__all__ = [
+    "sample_formation",
+    "grow_formation",
+    "sample_plant",
+    "MAX_ATTEMPTS",
+    "MAX_TRIES",
+    "MAX_MOVES",
+    "MAX_GROWTHS",
+]
 
 Q, V, W = I_Q, I_V, I_W  # columns of an initial-state row (N, 12): p, q, v, omega
 
@@ -45,19 +64,31 @@ Q, V, W = I_Q, I_V, I_W  # columns of an initial-state row (N, 12): p, q, v, ome
 MAX_ATTEMPTS = 200
 #: Candidate positions tried per agent within one attempt.
 MAX_TRIES = 100
+#: Second stage: how often a parent is moved to make room for its children.
+MAX_MOVES = 30
+#: Second stage: growths of the whole tree before giving up.
+MAX_GROWTHS = 20
+#: Second stage: weight of the outward push in a child's direction (the first stage: 0).
+OUTWARD = 1.0
 
 
 @kernel(internal=True)
-def _place(st, i, j, k, tail, f, parent, placed, spec) -> bool:
+def _place(st, i, j, k, tail, f, parent, placed, spec, outward) -> bool:
     """Place agent ``j`` next to placed agent ``i`` along edge ``k`` (``tail``: ``i`` is
     the edge's tail): a position at a drawn distance around the direction of ``i``'s
-    parent edge, clear of every placed body, and an attitude from a drawn edge error."""
+    parent edge (plus ``outward`` times the unit vector from agent 0 to ``i``: the
+    second stage's push away from the crowd), clear of every placed body, and an
+    attitude from a drawn edge error."""
     ox = oy = oz = 0.0
     if parent[i] >= 0:
         g = parent[i]
         ox, oy, oz = f[i, 0] - f[g, 0], f[i, 1] - f[g, 1], f[i, 2] - f[g, 2]
     nrm = max(math.sqrt(ox * ox + oy * oy + oz * oz), 1e-12)
     ox, oy, oz = ox / nrm, oy / nrm, oz / nrm
+    if outward > 0.0:  # (the first stage passes 0: its draws stay bit for bit)
+        rx, ry, rz = f[i, 0] - f[0, 0], f[i, 1] - f[0, 1], f[i, 2] - f[0, 2]
+        rn = max(math.sqrt(rx * rx + ry * ry + rz * rz), 1e-12)
+        ox, oy, oz = ox + outward * rx / rn, oy + outward * ry / rn, oz + outward * rz / rn
     found = False
     cx = cy = cz = 0.0
     for _try in range(MAX_TRIES):
@@ -109,7 +140,8 @@ def _place(st, i, j, k, tail, f, parent, placed, spec) -> bool:
 def sample_formation(st, spec, topo, f) -> bool:
     """Grow a valid initial formation along the tree from agent 0 (see
     ``Scenario.sample_initial_state``) into ``f`` (N, 12): ``p, q (ZYX), v, omega`` per
-    agent. False when ``MAX_ATTEMPTS`` attempts failed."""
+    agent. False when both stages failed (module docstring): the scenario's constraints
+    are then, in practice, infeasible."""
     n = f.shape[0]
     placed = np.zeros(n, dtype=np.bool_)
     parent = np.empty(n, dtype=np.int64)
@@ -135,7 +167,7 @@ def sample_formation(st, spec, topo, f) -> bool:
                 if placed[j]:
                     continue
                 if not _place(
-                    st, i, j, topo.inc[idx, 1], topo.inc[idx, 2] > 0, f, parent, placed, spec
+                    st, i, j, topo.inc[idx, 1], topo.inc[idx, 2] > 0, f, parent, placed, spec, 0.0
                 ):
                     ok = False
                     break
@@ -151,19 +183,136 @@ def sample_formation(st, spec, topo, f) -> bool:
                 bad = True
         if bad:
             continue
-        for a in range(n):
-            for c in range(3):
-                f[a, V + c] = uniform(st, -spec.speed, spec.speed)
-        for a in range(n):
-            for c in range(3):
-                f[a, W + c] = uniform(st, -spec.ang_speed, spec.ang_speed)
+        _finish(st, spec, f)
+        return True
+    return grow_formation(st, spec, topo, f)
+
+
+@kernel(internal=True)
+def _finish(st, spec, f) -> None:
+    """Draw the velocities, then the angular velocities, and centre the positions."""
+    n = f.shape[0]
+    for a in range(n):
         for c in range(3):
-            mean = 0.0
-            for a in range(n):
-                mean += f[a, c]
-            mean /= n
-            for a in range(n):
-                f[a, c] -= mean
+            f[a, V + c] = uniform(st, -spec.speed, spec.speed)
+    for a in range(n):
+        for c in range(3):
+            f[a, W + c] = uniform(st, -spec.ang_speed, spec.ang_speed)
+    for c in range(3):
+        mean = 0.0
+        for a in range(n):
+            mean += f[a, c]
+        mean /= n
+        for a in range(n):
+            f[a, c] -= mean
+
+
+@kernel(internal=True)
+def _edge_to(topo, g, i) -> int:
+    """Row of ``topo.inc`` holding the edge from ``g`` to its neighbour ``i``."""
+    for idx in range(topo.ptr[g], topo.ptr[g + 1]):
+        if topo.inc[idx, 0] == i:
+            return idx
+    return -1
+
+
+@kernel(internal=True)
+def _move(st, topo, i, f, parent, placed, spec, keep) -> bool:
+    """Draw placed agent ``i`` again next to its parent (the root: its attitude only);
+    ``i`` keeps its place when no free one is found (``keep`` (6,): scratch)."""
+    g = parent[i]
+    if g < 0:
+        for c in range(3):
+            f[i, Q + c] = uniform(st, -spec.att_range, spec.att_range)
+        return True
+    for c in range(6):
+        keep[c] = f[i, c]
+    idx = _edge_to(topo, g, i)
+    placed[i] = False
+    tail = topo.inc[idx, 2] > 0
+    ok = _place(st, g, i, topo.inc[idx, 1], tail, f, parent, placed, spec, OUTWARD)
+    placed[i] = True
+    if not ok:
+        for c in range(6):
+            f[i, c] = keep[c]
+    return ok
+
+
+@kernel
+def grow_formation(st, spec, topo, f) -> bool:
+    """The second stage alone (module docstring), into ``f`` (N, 12) as
+    :func:`sample_formation`: breadth-first from agent 0; when a child of agent ``i``
+    finds no free place, ``i``'s children drawn so far are removed and ``i`` is moved
+    (they are unplaced leaves then: breadth-first order places an agent's children only
+    when it is taken from the queue). False after ``MAX_GROWTHS`` growths."""
+    n = f.shape[0]
+    placed = np.zeros(n, dtype=np.bool_)
+    parent = np.empty(n, dtype=np.int64)
+    order = np.empty(n, dtype=np.int64)
+    keep = np.empty(6)
+    for _growth in range(MAX_GROWTHS):
+        for a in range(n):
+            for c in range(12):
+                f[a, c] = 0.0
+            placed[a] = False
+            parent[a] = -1
+        for c in range(3):
+            f[0, Q + c] = uniform(st, -spec.att_range, spec.att_range)
+        placed[0] = True
+        order[0] = 0
+        n_order = 1
+        pos = 0
+        ok = True
+        while pos < n_order and ok:
+            i = order[pos]
+            pos += 1
+            first = n_order
+            moves = 0
+            done = False
+            while not done:
+                done = True
+                for idx in range(topo.ptr[i], topo.ptr[i + 1]):
+                    j = topo.inc[idx, 0]
+                    if placed[j]:
+                        continue
+                    if not _place(
+                        st,
+                        i,
+                        j,
+                        topo.inc[idx, 1],
+                        topo.inc[idx, 2] > 0,
+                        f,
+                        parent,
+                        placed,
+                        spec,
+                        OUTWARD,
+                    ):
+                        done = False
+                        break
+                    parent[j] = i
+                    placed[j] = True
+                    order[n_order] = j
+                    n_order += 1
+                if done:
+                    break
+                for a in range(first, n_order):
+                    placed[order[a]] = False
+                    parent[order[a]] = -1
+                n_order = first
+                moves += 1
+                if moves > MAX_MOVES:
+                    ok = False
+                    break
+                _move(st, topo, i, f, parent, placed, spec, keep)
+        if not ok:
+            continue
+        bad = False
+        for a in range(n):
+            if abs(f[a, Q + 1]) >= spec.theta_max:
+                bad = True
+        if bad:
+            continue
+        _finish(st, spec, f)
         return True
     return False
 

@@ -299,10 +299,10 @@ class FormationBatchEnv:
 
     def _check_failed(self, failed, copies) -> None:
         if failed.any():
-            raise ValueError(
-                f"scenario {self.scenario.name!r}: could not sample a valid initial formation "
-                f"for copy {int(copies[np.argmax(failed)])}"
-            )
+            from ..scenario.feasibility import formation_failure_message
+
+            copy = int(copies[np.argmax(failed)])
+            raise ValueError(formation_failure_message(self.scenario, copy))
 
     def step(self, actions):
         """``(obs, rewards, dones, infos)`` after one control period of every copy."""

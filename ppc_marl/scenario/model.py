@@ -50,6 +50,7 @@ from ..core import aot
 from ..core.kinematics import wrap_angles
 from ..core.rng import state_from, store_state
 from ..core.sampling import sample_formation
+from .feasibility import formation_failure_message
 from .graph import Graph, check_tree, sensing_edges
 
 __all__ = ["Scenario", "InitialState", "SECTIONS", "FIELD_SECTION", "TOPOLOGIES"]
@@ -720,8 +721,5 @@ def _sample_formation(scn: Scenario, rng: np.random.Generator) -> InitialState:
     ok = aot.call(sample_formation, st, pack_sampling(scn), pack_topology(scn), f)
     store_state(rng, st)
     if not ok:
-        raise ValueError(
-            f"scenario {scn.name!r}: could not sample a valid initial formation in 200 attempts "
-            "(widen distance_range, lower clearance, or reduce q_des pitch / attitude_range)"
-        )
+        raise ValueError(formation_failure_message(scn))
     return InitialState(f[:, 0:3].copy(), f[:, 3:6].copy(), f[:, 6:9].copy(), f[:, 9:12].copy())
