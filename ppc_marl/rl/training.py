@@ -40,7 +40,7 @@ from pathlib import Path
 
 from .options import ALGOS, add_train_arguments
 
-__all__ = ["train", "load_config", "ALGOS", "main", "run_from_args"]
+__all__ = ["train", "load_config", "ALGOS", "main", "run_from_args", "add_net_argument"]
 _ENV_KEYS = ("n_copies", "max_cycles", "reward_weights", "team_reward", "terminate_on")
 # config keys that are not SB3 arguments: the env's, the run's and each algorithm's own
 _LAGRANGE_KEYS = ("cost_limit", "lr_lambda", "lambda_init")
@@ -175,7 +175,18 @@ def _demonstrations(scenario: str, cfg: dict, seed: int):
     return collect_demonstrations(venv, int(cfg["demo_steps"]))
 
 
-def _model(algo: str, env, cfg: dict, seed: int, resume, scenario: str):
+def _policy_kwargs(cfg: dict, net: str) -> dict:
+    """The config's ``policy_kwargs``; with ``net="graph"`` the graph extractor added
+    (its options from the config's ``graph`` key: ``hidden``, ``features_dim``)."""
+    kwargs = dict(cfg.get("policy_kwargs", {}))
+    if net == "mlp":
+        return kwargs
+    from .graph_policy import graph_policy_kwargs
+
+    return graph_policy_kwargs(kwargs, **dict(cfg.get("graph", {})))
+
+
+def _model(algo: str, env, cfg: dict, seed: int, resume, scenario: str, net: str = "mlp"):
     from stable_baselines3 import PPO, SAC
 
     from .sacfd import SACfD
@@ -199,7 +210,7 @@ def _model(algo: str, env, cfg: dict, seed: int, resume, scenario: str):
         seed=seed,
         device="cpu",
         verbose=0,
-        policy_kwargs=dict(cfg.get("policy_kwargs", {})),
+        policy_kwargs=_policy_kwargs(cfg, net),
         **hyper,
         **extra,
     )
@@ -240,12 +251,22 @@ def train(
     progress: bool = True,
     overrides: dict | None = None,
     overwrite: bool = False,
+    net: str = "mlp",
 ) -> Path:
-    """Train one baseline; return its run folder (``runs_dir/name``)."""
+    """Train one baseline; return its run folder (``runs_dir/name``).
+
+    ``net``: ``"mlp"`` (SB3's ``MlpPolicy`` on the flat observation) or ``"graph"``
+    (the permutation-invariant :mod:`ppc_marl.rl.graph_policy` extractor before it).
+    """
+    from .graph_policy import NETS
+
+    if net not in NETS:
+        raise ValueError(f"net must be one of {NETS}, got {net!r}")
     cfg, run_dir, append = _plan_run(
         algo, scenario, name, seed, total_timesteps, runs_dir, config_dir, resume, overwrite
     )
     cfg.update(overrides or {})
+
     import yaml
     from stable_baselines3.common.callbacks import CheckpointCallback
 
@@ -260,10 +281,11 @@ def train(
     previous = {}
     if append and (run_dir / "config.yaml").is_file():
         previous = yaml.safe_load((run_dir / "config.yaml").read_text()) or {}
+        net = previous.get("net", net)  # a resumed model keeps its network
         if "multiplier" in previous:  # PPO-Lagrangian goes on from its last multiplier
             cfg["lambda_init"] = previous["multiplier"]
     env = make_train_env(algo, scenario, cfg, seed, run_dir, append=append)
-    model = _model(algo, env, cfg, seed, resume, scenario)
+    model = _model(algo, env, cfg, seed, resume, scenario, net)
     total = int(cfg["total_timesteps"])
     remaining = max(total - int(model.num_timesteps), 0)
     n_envs = max(getattr(env, "num_envs", 1), 1)
@@ -304,6 +326,7 @@ def train(
         "algo": algo,
         "scenario": scenario,
         "seed": seed,
+        "net": net,
         **cfg,
         "trained_timesteps": int(model.num_timesteps),
         "wall_seconds": round(wall + float(previous.get("wall_seconds", 0.0)), 1),
@@ -322,6 +345,22 @@ def train(
     return run_dir
 
 
+def add_net_argument(p) -> None:
+    """``--net {mlp,graph}`` on parser ``p`` (unless it has one already)."""
+    from .graph_policy import NETS
+
+    if any("--net" in a.option_strings for a in p._actions):
+        return
+    p.add_argument(
+        "--net",
+        choices=NETS,
+        default="mlp",
+        help="the policy network: mlp (flat observation) or graph (a shared encoder per "
+        "neighbour slot, masked attention/max/sum over the slots; ppc_marl.rl.graph_policy) "
+        "(default: %(default)s)",
+    )
+
+
 def run_from_args(args) -> int:
     """Run a training from parsed :func:`~ppc_marl.rl.options.add_train_arguments`."""
     run = train(
@@ -335,6 +374,7 @@ def run_from_args(args) -> int:
         args.resume,
         not args.no_progress,
         overwrite=args.overwrite,
+        net=getattr(args, "net", "mlp"),
     )
     print(f"wrote {run}/model.zip, {run}/config.yaml, {run}/monitor.csv")
     return 0
@@ -344,6 +384,7 @@ def main(argv: list[str] | None = None) -> int:
     import argparse
 
     p = add_train_arguments(argparse.ArgumentParser(prog="train", description=__doc__))
+    add_net_argument(p)
     args = p.parse_args(argv)
     try:
         return run_from_args(args)
