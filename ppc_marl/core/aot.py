@@ -39,9 +39,8 @@ from pathlib import Path
 
 import numba
 import numpy as np
-from numba.core.compiler_lock import global_compiler_lock
 
-from .jit import source_hash
+from .jit import load_from_disk_cache, source_hash
 
 __all__ = [
     "MANIFEST",
@@ -178,16 +177,6 @@ def recording():
 
 def load_cached(dispatcher, args) -> bool:
     """Whether ``dispatcher`` has machine code for the types of ``args`` without compiling:
-    already in this process, or loaded now from its on-disk cache (as numba's own
-    ``Dispatcher.compile`` does before it compiles)."""
-    sig = types_of(args)
-    if sig in dispatcher.overloads:
-        return True
-    with global_compiler_lock:
-        cres = dispatcher._cache.load_overload(sig, dispatcher.targetctx)
-        if cres is None:
-            return False
-        if not cres.objectmode:
-            dispatcher.targetctx.insert_user_function(cres.entry_point, cres.fndesc, [cres.library])
-        dispatcher.add_overload(cres)
-    return True
+    already in this process, or loaded now from its on-disk cache
+    (:func:`ppc_marl.core.jit.load_from_disk_cache`)."""
+    return load_from_disk_cache(dispatcher, types_of(args))

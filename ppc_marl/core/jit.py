@@ -32,12 +32,21 @@ import hashlib
 import os
 import sys
 import time
+import weakref
 from pathlib import Path
 
 from numba import njit
 from numba.core import config, event, types
 
-__all__ = ["kernel", "compile_seconds", "cache_dir", "source_hash"]
+__all__ = [
+    "kernel",
+    "compile_seconds",
+    "cache_dir",
+    "source_hash",
+    "is_uncounted",
+    "load_from_disk_cache",
+    "NUMBA_INTERNALS",
+]
 
 # no_cfunc_wrapper: the package never calls a kernel through a C function pointer
 _OPTIONS = {"error_model": "numpy", "nogil": True, "no_cfunc_wrapper": True}
@@ -114,10 +123,24 @@ def kernel(
         # explicit either way: numba hands an unset flag down from the caller
         extra["_nrt"] = allocates or not internal
         dispatcher = _enable_cache(njit(parallel=parallel, **_OPTIONS, **extra)(f))
-        dispatcher._ppc_marl_uncounted = not extra["_nrt"]
+        if not extra["_nrt"]:
+            _UNCOUNTED.add(dispatcher)
         return _one_specialization_per_type(dispatcher)
 
     return wrap if fn is None else wrap(fn)
+
+
+#: The kernels compiled without reference counting (checked at every compile of theirs).
+_UNCOUNTED: weakref.WeakSet = weakref.WeakSet()
+
+
+def is_uncounted(dispatcher) -> bool:
+    """Whether ``dispatcher`` is a package kernel compiled without numba's reference
+    counting (``kernel(internal=True)`` without ``allocates``)."""
+    try:
+        return dispatcher in _UNCOUNTED
+    except TypeError:  # not weakly referenceable: not one of ours
+        return False
 
 
 def _one_specialization_per_type(dispatcher):
@@ -188,7 +211,7 @@ class _CompileNotice(event.Listener):
             if self.depth == 0:
                 self.seconds += time.perf_counter() - self._t0
         disp = ev.data.get("dispatcher") if isinstance(ev.data, dict) else None
-        if getattr(disp, "_ppc_marl_uncounted", False):
+        if disp is not None and is_uncounted(disp):
             _check_uncounted(disp)
 
 
@@ -200,3 +223,60 @@ def compile_seconds() -> float:
     """Seconds this process has spent compiling the package's kernels (0 when every
     kernel came from the cache)."""
     return _NOTICE.seconds
+
+
+#: The private numba names :func:`load_from_disk_cache` relies on, as
+#: ``(owner, attribute)``: ``"dispatcher"`` a ``numba.core.registry.CPUDispatcher`` with
+#: caching enabled, ``"cache"`` its ``_cache``, ``"targetctx"`` its target context.
+#: ``tests/test_loose_ends.py`` checks every one against the installed numba.
+NUMBA_INTERNALS = (
+    ("dispatcher", "_cache"),
+    ("dispatcher", "targetctx"),
+    ("dispatcher", "overloads"),
+    ("dispatcher", "add_overload"),
+    ("cache", "load_overload"),
+    ("targetctx", "insert_user_function"),
+)
+
+
+def load_from_disk_cache(dispatcher, sig: tuple) -> bool:
+    """Give ``dispatcher`` its machine code for argument types ``sig`` from its on-disk
+    cache, without compiling; True when it has it (already in this process, or loaded now).
+
+    This is what numba's own ``Dispatcher.compile`` does before it compiles, and the one
+    place the package reaches into numba's private API (the names in
+    :data:`NUMBA_INTERNALS`: ``Dispatcher._cache.load_overload``,
+    ``BaseContext.insert_user_function``, ``Dispatcher.add_overload``). numba 0.61-0.68
+    have them; a numba that renames any of them fails ``tests/test_loose_ends.py``, and
+    here raises ``RuntimeError`` naming the missing one rather than compiling silently.
+    """
+    from numba.core.compiler_lock import global_compiler_lock
+
+    if sig in dispatcher.overloads:
+        return True
+    cache = getattr(dispatcher, "_cache", None)
+    for owner, obj, name in (
+        ("dispatcher", dispatcher, "_cache"),
+        ("cache", cache, "load_overload"),
+        ("targetctx", getattr(dispatcher, "targetctx", None), "insert_user_function"),
+        ("dispatcher", dispatcher, "add_overload"),
+    ):
+        if not hasattr(obj, name):
+            raise RuntimeError(
+                f"numba {_numba_version()} has no {owner}.{name}: "
+                "ppc_marl.core.jit.load_from_disk_cache needs updating for it"
+            )
+    with global_compiler_lock:
+        cres = cache.load_overload(sig, dispatcher.targetctx)
+        if cres is None:
+            return False
+        if not cres.objectmode:
+            dispatcher.targetctx.insert_user_function(cres.entry_point, cres.fndesc, [cres.library])
+        dispatcher.add_overload(cres)
+    return True
+
+
+def _numba_version() -> str:
+    import numba
+
+    return numba.__version__

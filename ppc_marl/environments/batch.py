@@ -167,9 +167,9 @@ class FormationBatchEnv:
 
     @max_cycles.setter
     def max_cycles(self, value) -> None:
-        from .options import _positive_int
+        from .options import positive_int
 
-        v = _positive_int("max_cycles", value)
+        v = positive_int("max_cycles", value)
         self.engine.task = self.engine.task._replace(max_cycles=v)
         self.template.max_cycles = v
 

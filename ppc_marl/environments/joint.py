@@ -33,9 +33,8 @@ class FormationJointEnv(gymnasium.Env):
         n = par.scenario.n_agents
         size = par.layout.size
         self.observation_space = spaces.Box(-np.inf, np.inf, (n * size,), dtype=par.obs_dtype)
-        self.action_space = spaces.Box(
-            np.tile(par._low, n), np.tile(par._high, n), dtype=np.float32
-        )
+        box = par.action_space(par.possible_agents[0])  # every agent's is the same
+        self.action_space = spaces.Box(np.tile(box.low, n), np.tile(box.high, n), dtype=np.float32)
         self._n = n
 
     @property

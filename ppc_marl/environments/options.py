@@ -11,7 +11,14 @@ from ..scenario import FIELD_SECTION, Scenario, load_scenario
 from ..task.reward import RewardWeights
 from ..task.termination import DEFAULT_TERMINATE_ON, TERMINATION_REASONS
 
-__all__ = ["EnvOptions", "parse_env_args", "validate_seed", "RENDER_MODES", "DEFAULT_N_SLOTS"]
+__all__ = [
+    "EnvOptions",
+    "parse_env_args",
+    "positive_int",
+    "validate_seed",
+    "RENDER_MODES",
+    "DEFAULT_N_SLOTS",
+]
 
 RENDER_MODES = ("human", "rgb_array")
 #: Neighbour slots of an observation by default: the largest degree of any shipped
@@ -53,7 +60,11 @@ def _flag(name, value) -> bool:
     return bool(value)
 
 
-def _positive_int(name, value) -> int:
+def positive_int(name: str, value) -> int:
+    """``value`` as a Python int >= 1 (numpy integers accepted; bools refused).
+
+    Raises ``TypeError`` for a non-integer and ``ValueError`` below 1, naming ``name``.
+    """
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
         raise TypeError(f"{name} must be an integer >= 1, got {value!r}")
     if int(value) < 1:
@@ -92,7 +103,7 @@ def parse_env_args(scenario, kwargs: dict) -> tuple[Scenario, EnvOptions]:
     if dtype not in (np.dtype(np.float32), np.dtype(np.float64)):
         raise ValueError(f"obs_dtype must be float32 or float64, got {opts['obs_dtype']!r}")
     max_cycles = opts["max_cycles"]
-    max_cycles = scn.n_steps if max_cycles is None else _positive_int("max_cycles", max_cycles)
+    max_cycles = scn.n_steps if max_cycles is None else positive_int("max_cycles", max_cycles)
     size = opts["render_size"]
     try:
         w, h = size
@@ -113,7 +124,7 @@ def parse_env_args(scenario, kwargs: dict) -> tuple[Scenario, EnvOptions]:
     if n_slots is None:
         n_slots = max(DEFAULT_N_SLOTS, degree)
     else:
-        n_slots = _positive_int("n_slots", n_slots)
+        n_slots = positive_int("n_slots", n_slots)
         if n_slots < degree:
             raise ValueError(
                 f"n_slots must be >= the scenario's largest degree {degree} (an agent with "
