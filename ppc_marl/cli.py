@@ -158,6 +158,7 @@ def _have_rl_extra() -> bool:
 
 
 def cmd_evaluate(args) -> int:
+    from .controllers import default_policies
     from .evaluation.judge import find_models, run_evaluation
 
     if args.episodes < 1:
@@ -182,7 +183,7 @@ def cmd_evaluate(args) -> int:
                 file=sys.stderr,
             )
             models = []
-        policies = ["ppc", "gradient", "zero", *models]
+        policies = [*default_policies(), *models]
     policies = [*policies, *(p for p in args.policy if p not in policies)]
     t0 = time.perf_counter()
     res = run_evaluation(
@@ -305,55 +306,113 @@ def _add_simulation_commands(sub, controllers: list) -> None:
     from .rollout.simulate import SIMULATE_METHODS
 
     sp = sub.add_parser("paper", help="reproduce the paper's simulation (Figs. 2-6, CSV)")
-    sp.add_argument("--out", default="results/paper", help="output folder")
-    sp.add_argument("--seed", type=int, default=0)
-    sp.add_argument("--duration", type=_positive(float), default=10.0)
-    sp.add_argument("--method", default="continuous", choices=list(SIMULATE_METHODS))
+    sp.add_argument("--out", default="results/paper", help="output folder (default: %(default)s)")
+    sp.add_argument("--seed", type=int, default=0, help="episode seed (default: %(default)s)")
+    sp.add_argument(
+        "--duration",
+        type=_positive(float),
+        default=10.0,
+        help="simulated time [s] (default: %(default)s)",
+    )
+    sp.add_argument(
+        "--method",
+        default="continuous",
+        choices=list(SIMULATE_METHODS),
+        help="integration method (default: %(default)s)",
+    )
     sp.add_argument(
         "--rtol",
         type=_positive(float),
         default=None,
-        help="tolerances of the continuous method (default: the package's)",
+        help="relative tolerance of the continuous methods (default: the package's, 1e-10)",
     )
-    sp.add_argument("--atol", type=_positive(float), default=None)
+    sp.add_argument(
+        "--atol",
+        type=_positive(float),
+        default=None,
+        help="absolute tolerance of the continuous methods (default: the package's, 1e-11)",
+    )
     sp.set_defaults(func=cmd_paper)
 
     ss = sub.add_parser("simulate", help="simulate a scenario in closed loop")
-    ss.add_argument("scenario", nargs="?", default="default", help="name or .toml path")
-    ss.add_argument("--controller", default="ppc", choices=controllers)
-    ss.add_argument("--method", default="zoh", choices=list(SIMULATE_METHODS))
-    ss.add_argument("--seed", type=int, default=0)
-    ss.add_argument("--duration", type=_positive(float), default=None)
-    ss.add_argument("--out", default=None, help="write CSV, metrics.json (and figures)")
-    ss.add_argument("--figures", action="store_true", help="with --out: also the figures")
+    ss.add_argument(
+        "scenario", nargs="?", default="default", help="name or .toml path (default: %(default)s)"
+    )
+    ss.add_argument(
+        "--controller",
+        default="ppc",
+        choices=controllers,
+        help="controller law (default: %(default)s)",
+    )
+    ss.add_argument(
+        "--method",
+        default="zoh",
+        choices=list(SIMULATE_METHODS),
+        help="integration method (default: %(default)s)",
+    )
+    ss.add_argument("--seed", type=int, default=0, help="episode seed (default: %(default)s)")
+    ss.add_argument(
+        "--duration",
+        type=_positive(float),
+        default=None,
+        help="simulated time [s] (default: the scenario's duration)",
+    )
+    ss.add_argument(
+        "--out", default=None, help="write CSV, metrics.json (and figures) here (default: none)"
+    )
+    ss.add_argument(
+        "--figures", action="store_true", help="with --out: also the figures (default: off)"
+    )
     ss.set_defaults(func=cmd_simulate)
 
     sc = sub.add_parser("check", help="validate scenarios, run PPC on them and check the env")
     sc.add_argument("targets", nargs="+", help="scenario names or .toml paths")
-    sc.add_argument("--episodes", type=_positive(int), default=5)
-    sc.add_argument("--seed", type=int, default=0)
+    sc.add_argument(
+        "--episodes",
+        type=_positive(int),
+        default=5,
+        help="seeded PPC episodes per scenario (default: %(default)s)",
+    )
+    sc.add_argument("--seed", type=int, default=0, help="first seed (default: %(default)s)")
     sc.add_argument(
         "--env-cycles",
         type=_positive(int),
         default=1000,
-        help="episode length for the env checks (the scenario's, capped)",
+        help="episode length for the env checks: the scenario's, capped at this "
+        "(default: %(default)s)",
     )
-    sc.add_argument("--skip-env", action="store_true", help="only the scenario checks")
+    sc.add_argument(
+        "--skip-env",
+        action="store_true",
+        help="only the scenario checks (default: the env checks too)",
+    )
     sc.set_defaults(func=cmd_check)
 
 
 def _add_policy_commands(sub, controllers: list) -> None:
-    from .rl.options import add_train_arguments
+    _add_evaluate_command(sub, controllers)
+    _add_train_and_render_commands(sub, controllers)
+
+
+def _add_evaluate_command(sub, controllers: list) -> None:
+    from .controllers import default_policies
 
     se = sub.add_parser("evaluate", help="judge policies against PPC's envelope guarantees")
-    se.add_argument("--out", default="results/evaluate")
-    se.add_argument("--scenarios", nargs="+", default=["default"])
+    se.add_argument(
+        "--out", default="results/evaluate", help="output folder (default: %(default)s)"
+    )
+    se.add_argument(
+        "--scenarios",
+        nargs="+",
+        default=["default"],
+        help="scenario names or .toml paths; the guarantee map uses the first (default: default)",
+    )
     se.add_argument(
         "--policies",
         nargs="*",
         default=None,
         help=f"only these: {', '.join(controllers)}, model folders, .zip files or "
-        "module:function (default: the analytic ones and every shipped model)",
+        f"module:function (default: {', '.join(default_policies())} and every shipped model)",
     )
     se.add_argument(
         "--policy",
@@ -362,60 +421,108 @@ def _add_policy_commands(sub, controllers: list) -> None:
         default=[],
         metavar="SPEC",
         help="judge these too, beside the default ones: a .zip, a run folder, "
-        "module:function or file.py:function (returning a policy)",
+        "module:function or file.py:function (returning a policy) (default: none)",
     )
     se.add_argument(
         "--on-error",
         choices=["raise", "fail"],
         default="raise",
-        help="a policy failing mid-episode: stop with its error, or score the episode failed",
+        help="a policy failing mid-episode: stop with its error, or score the episode failed "
+        "(default: %(default)s)",
     )
-    se.add_argument("--models", default="baselines/models", help="folder of shipped models")
-    se.add_argument("--episodes", type=int, default=100)
-    se.add_argument("--seed", type=int, default=0)
+    se.add_argument(
+        "--models",
+        default="baselines/models",
+        help="folder of shipped models, here or in the source tree (default: %(default)s)",
+    )
+    se.add_argument(
+        "--episodes",
+        type=int,
+        default=100,
+        help="seeded episodes per policy (default: %(default)s)",
+    )
+    se.add_argument(
+        "--seed", type=int, default=0, help="the first episode's seed (default: %(default)s)"
+    )
     se.add_argument(
         "--periods",
         type=_positive(float),
         nargs="+",
         default=[0.01, 0.02, 0.04, 0.06, 0.08],
-        help="guarantee map: control periods [s]",
+        help="guarantee map: control periods [s] (default: %(default)s)",
     )
     se.add_argument(
         "--scales",
         type=float,
         nargs="+",
         default=[0.0, 1.0, 2.0, 4.0, 8.0],
-        help="guarantee map: disturbance scales",
+        help="guarantee map: disturbance scales (default: %(default)s)",
     )
-    se.add_argument("--map-episodes", type=int, default=10)
-    se.add_argument("--workers", type=_positive(int), default=2)
+    se.add_argument(
+        "--map-episodes",
+        type=int,
+        default=10,
+        help="guarantee map: episodes per cell, 0 for no map (default: %(default)s)",
+    )
+    se.add_argument(
+        "--workers",
+        type=_positive(int),
+        default=2,
+        help="local processes for the guarantee map's cells (default: %(default)s)",
+    )
     se.add_argument(
         "--backend",
         choices=["local", "ray"],
         default="local",
-        help="ray: every (scenario, policy) and map cell as a Ray task (the rllib extra)",
+        help="ray: every (scenario, policy) and map cell as a Ray task (the rllib extra) "
+        "(default: %(default)s)",
     )
     se.add_argument(
-        "--address", default=None, help="with --backend ray: 'auto' or 'ray://HOST:PORT'"
+        "--address",
+        default=None,
+        help="with --backend ray: 'auto' or 'ray://HOST:PORT' (default: a local Ray)",
     )
-    se.add_argument("--no-plots", action="store_true")
+    se.add_argument(
+        "--no-plots", action="store_true", help="write no figures (default: write them)"
+    )
     se.set_defaults(func=cmd_evaluate)
+
+
+def _add_train_and_render_commands(sub, controllers: list) -> None:
+    from .rl.options import add_train_arguments
 
     st = sub.add_parser("train", help="train a stable-baselines3 baseline")
     add_train_arguments(st)
     st.set_defaults(func=cmd_train)
 
     sr = sub.add_parser("render", help="an animated GIF of one episode")
-    sr.add_argument("scenario", nargs="?", default="default")
+    sr.add_argument(
+        "scenario", nargs="?", default="default", help="name or .toml path (default: %(default)s)"
+    )
     sr.add_argument(
         "--policy",
         default="ppc",
-        help=f"{', '.join([*controllers, 'random'])}, a .zip, a run folder or module:function",
+        help=f"{', '.join([*controllers, 'random'])}, a .zip, a run folder or module:function "
+        "(default: %(default)s)",
     )
-    sr.add_argument("--seed", type=int, default=0)
-    sr.add_argument("--steps", type=_positive(int), default=250, help="env steps to run at most")
-    sr.add_argument("--every", type=_positive(int), default=5, help="render every this many steps")
-    sr.add_argument("--out", default="results/render.gif")
+    sr.add_argument("--seed", type=int, default=0, help="episode seed (default: %(default)s)")
+    sr.add_argument(
+        "--steps",
+        type=_positive(int),
+        default=250,
+        help="env steps to run at most (default: %(default)s)",
+    )
+    sr.add_argument(
+        "--every",
+        type=_positive(int),
+        default=5,
+        help="render every this many steps (default: %(default)s)",
+    )
+    sr.add_argument(
+        "--out",
+        default="results/render.gif",
+        help="the GIF; FILE_errors.png goes beside it (default: %(default)s)",
+    )
     sr.set_defaults(func=cmd_render)
 
 
@@ -424,12 +531,17 @@ def _add_tool_commands(sub, controllers: list) -> None:
     sl.set_defaults(func=cmd_scenarios)
 
     sb = sub.add_parser("bench", help="measure speed and memory; print a table, write JSON")
-    sb.add_argument("--out", default="results/bench.json")
-    sb.add_argument("--quick", action="store_true", help="fewer repetitions")
+    sb.add_argument(
+        "--out", default="results/bench.json", help="the JSON file (default: %(default)s)"
+    )
+    sb.add_argument(
+        "--quick", action="store_true", help="fewer repetitions (default: the full table)"
+    )
     sb.add_argument(
         "--benchmarl",
         action="store_true",
-        help="also BenchMARL MAPPO here and on VMAS navigation (the torchrl extra; ~10 min)",
+        help="also BenchMARL MAPPO here and on VMAS navigation (the torchrl extra; ~10 min) "
+        "(default: off)",
     )
     sb.set_defaults(func=cmd_bench)
 

@@ -194,6 +194,9 @@ class RandomPolicy(_ObsPolicy):
         return np.where(np.isinf(self.scale), a * 0.0, a)
 
 
+#: The registered controllers with a policy class of their own (any other registered
+#: controller gets a plain :class:`ControllerPolicy`). Not the judge's default list: that is
+#: :func:`ppc_marl.controllers.default_policies`.
 _NAMED = {"ppc": PPCPolicy, "gradient": GradientPolicy, "zero": ZeroPolicy}
 
 

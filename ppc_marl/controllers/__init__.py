@@ -57,8 +57,11 @@ def names() -> tuple[str, ...]:
 
 
 def default_policies() -> tuple[str, ...]:
-    """The controllers the judge runs when no policies are named (``default_baseline``),
-    in the table's order (the reference, ``ppc``, first)."""
+    """The controllers the judge runs when no policies are named.
+
+    Those marked ``default_baseline=True``, in the table's order (the reference, ``ppc``,
+    first).
+    """
     return tuple(c.name for c in CONTROLLERS.values() if c.default_baseline)
 
 

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..controllers import default_policies
 from ..environments.batch import FormationBatchEnv
 from ..scenario import Scenario, load_scenario
 from .policy_spec import PolicyMismatch, resolve_policy
@@ -211,8 +212,9 @@ def run_evaluation(
 ) -> dict:
     """The full evaluation: tables, CSV, JSON, plots and the guarantee map under ``out``.
 
-    ``policies=None`` judges PPC, the gradient law, zero force and the shipped models
-    (``baselines/models``). ``backend``: ``"local"`` (map cells over ``workers``
+    ``policies=None`` judges the registry's default baselines
+    (:func:`ppc_marl.controllers.default_policies`: PPC, the gradient law, zero force) and
+    the shipped models (``baselines/models``). ``backend``: ``"local"`` (map cells over ``workers``
     processes) or ``"ray"`` / ``"ray:ADDRESS"`` (``ADDRESS`` ``auto`` or
     ``ray://HOST:PORT``; default a local Ray): each (scenario, policy) and each map cell is
     a Ray task. The files written are the same for either backend and the same seeds.
@@ -236,31 +238,60 @@ def run_evaluation(
 
 
 def _evaluate_all(st: _Settings) -> dict:
-    from tqdm import tqdm
+    """:func:`run_evaluation` once its settings are checked (and Ray started, if used)."""
+    if isinstance(st.episodes, bool) or int(st.episodes) < 1:
+        raise ValueError(f"episodes must be >= 1, got {st.episodes!r}")
+    out = _fresh_output_folder(st.out)
+    policies = st.policies
+    if policies is None:
+        policies = [*default_policies(), *find_models()[0]]
+    judged, skipped = _resolve_everywhere(policies, st.scenarios)
+    reports = _judge_policies(st, judged)
+    _write_rows(out / "episodes.csv", [r for rep in reports for r in rep.episodes])
+    violations = [
+        {"policy": rep.policy, "scenario": rep.scenario, **v}
+        for rep in reports
+        for v in rep.violations
+    ]
+    _write_rows(out / "violations.csv", violations)
+    map_rows = _map_policies(st, judged[st.scenarios[0]])
+    if map_rows:
+        _write_rows(out / "guarantee_map.csv", map_rows)
+    summary = {s: {r.policy: r.summary for r in reports if r.scenario == s} for s in st.scenarios}
+    seeds = list(range(st.seed, st.seed + st.episodes))
+    result = {
+        "episodes_per_policy": st.episodes,
+        "seeds": [seeds[0], seeds[-1]],
+        "summary": summary,
+        "worst_seeds": {f"{r.scenario}/{r.policy}": r.worst() for r in reports},
+        "skipped": skipped,
+        "guarantee_map": map_rows,
+    }
+    (out / "summary.json").write_text(json.dumps(result, indent=2, default=float) + "\n")
+    (out / "summary.md").write_text(_summary_markdown(st, summary, reports, skipped, map_rows))
+    if st.plots:
+        _write_figures(st, summary, reports, map_rows, judged[st.scenarios[0]])
+    result["files"] = sorted(p.name for p in out.iterdir() if p.is_file())
+    return result
 
-    out, scenarios, policies, episodes, seed = (
-        st.out,
-        st.scenarios,
-        st.policies,
-        st.episodes,
-        st.seed,
-    )
-    periods, scales, map_episodes, workers = st.periods, st.scales, st.map_episodes, st.workers
-    plots, on_error, backend = st.plots, st.on_error, st.backend
+
+def _fresh_output_folder(out: Path) -> Path:
+    """``out``, created, without the files of an earlier run (one run's results each)."""
     out = Path(out)
-    if isinstance(episodes, bool) or int(episodes) < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes!r}")
     out.mkdir(parents=True, exist_ok=True)
-    # an output folder holds one run's results: the files of an earlier run go first
     for name in OUTPUT_FILES:
         (out / name).unlink(missing_ok=True)
     for stale in out.glob("satisfaction_*.png"):
         stale.unlink()
-    if policies is None:
-        policies = ["ppc", "gradient", "zero", *find_models()[0]]
-    seeds = list(range(seed, seed + episodes))
-    # every policy resolved (and refused) before anything runs; one that cannot act on
-    # a scenario's team (its observation or action size) is skipped there with the reason
+    return out
+
+
+def _resolve_everywhere(policies: list, scenarios: tuple) -> tuple[dict, list]:
+    """Every policy resolved (and refused) on every scenario before anything runs.
+
+    Returns ``({scenario: [(spec, JudgedPolicy)]}, skipped)``: a policy that cannot act on
+    a scenario's team (its observation or action size) is skipped there, with the reason
+    in ``skipped`` and on stderr."""
     judged, skipped = {}, []
     for scn_name in scenarios:
         probe = FormationBatchEnv(load_scenario(scn_name), n_copies=1, autoreset=False)
@@ -272,55 +303,58 @@ def _evaluate_all(st: _Settings) -> dict:
                 label = str(spec) if isinstance(spec, (str, os.PathLike)) else type(spec).__name__
                 skipped.append({"scenario": scn_name, "policy": label, "reason": str(exc)})
                 print(f"note: skipping {label} on {scn_name}: {exc}", file=sys.stderr)
-    reports: list[EvaluationReport] = []
-    if backend == "ray":
+    return judged, skipped
+
+
+def _judge_policies(st: _Settings, judged: dict) -> list[EvaluationReport]:
+    """One traced :class:`EvaluationReport` per (scenario, policy), scenarios in order:
+    here one after another, or as Ray tasks."""
+    from tqdm import tqdm
+
+    if st.backend == "ray":
         # compile (and cache) the kernels once here, so that the Ray workers of this
         # machine load them instead of each compiling them at once
-        evaluate("ppc", scenarios[0], 1, seed)
-        jobs = [(spec, s, episodes, seed, on_error) for s in scenarios for spec, _ in judged[s]]
+        evaluate("ppc", st.scenarios[0], 1, st.seed)
+        jobs = [
+            (spec, s, st.episodes, st.seed, st.on_error)
+            for s in st.scenarios
+            for spec, _ in judged[s]
+        ]
         with tqdm(total=len(jobs), desc="evaluate (ray)", unit="policy") as bar:
-            reports = _ray_map(_evaluate_spec, jobs, bar)
-    else:
-        for scn_name in scenarios:
-            for _, pol in tqdm(judged[scn_name], desc=f"evaluate {scn_name}", unit="policy"):
-                reports.append(
-                    evaluate(pol, scn_name, episodes, seed, trace=True, on_error=on_error)
-                )
-    records = {(rep.scenario, rep.policy): rep.trace for rep in reports}
-    rows = [r for rep in reports for r in rep.episodes]
-    violations = [
-        {"policy": rep.policy, "scenario": rep.scenario, **v}
-        for rep in reports
-        for v in rep.violations
-    ]
-    summary = {s: {r.policy: r.summary for r in reports if r.scenario == s} for s in scenarios}
-    _write_rows(out / "episodes.csv", rows)
-    _write_rows(out / "violations.csv", violations)
-    # zero leaves every envelope at once; in-memory policies cannot reach worker processes
-    mapped = [
-        p for p, _ in judged[scenarios[0]] if isinstance(p, (str, os.PathLike)) and p != "zero"
-    ]
-    map_rows = []
-    if map_episodes > 0 and periods and scales:
-        total = len(mapped) * len(periods) * len(scales)
-        with tqdm(total=total, desc="guarantee map", unit="cell") as bar:
-            map_seeds = range(10_000, 10_000 + map_episodes)
-            map_rows = guarantee_map(
-                mapped, scenarios[0], periods, scales, map_seeds, workers, bar, backend
+            return _ray_map(_evaluate_spec, jobs, bar)
+    reports = []
+    for scn_name in st.scenarios:
+        for _, pol in tqdm(judged[scn_name], desc=f"evaluate {scn_name}", unit="policy"):
+            reports.append(
+                evaluate(pol, scn_name, st.episodes, st.seed, trace=True, on_error=st.on_error)
             )
-        _write_rows(out / "guarantee_map.csv", map_rows)
-    result = {
-        "episodes_per_policy": episodes,
-        "seeds": [seeds[0], seeds[-1]],
-        "summary": summary,
-        "worst_seeds": {f"{r.scenario}/{r.policy}": r.worst() for r in reports},
-        "skipped": skipped,
-        "guarantee_map": map_rows,
-    }
-    (out / "summary.json").write_text(json.dumps(result, indent=2, default=float) + "\n")
+    return reports
+
+
+def _map_policies(st: _Settings, judged: list) -> list[dict]:
+    """The guarantee map's rows on the first scenario (none when it is switched off).
+
+    Zero force leaves every envelope at once and is not mapped; in-memory policies cannot
+    reach worker processes, so only policies given by name or path are."""
+    from tqdm import tqdm
+
+    mapped = [p for p, _ in judged if isinstance(p, (str, os.PathLike)) and p != "zero"]
+    if st.map_episodes <= 0 or not st.periods or not st.scales:
+        return []
+    total = len(mapped) * len(st.periods) * len(st.scales)
+    with tqdm(total=total, desc="guarantee map", unit="cell") as bar:
+        map_seeds = range(10_000, 10_000 + st.map_episodes)
+        return guarantee_map(
+            mapped, st.scenarios[0], st.periods, st.scales, map_seeds, st.workers, bar, st.backend
+        )
+
+
+def _summary_markdown(st: _Settings, summary: dict, reports, skipped, map_rows) -> str:
+    """``summary.md``: a table per scenario, the skipped policies, the worst seeds, the map."""
+    first, last = st.seed, st.seed + st.episodes - 1
     md = []
-    for s in scenarios:
-        md.append(f"## {s}: {episodes} seeded episodes per policy (seeds {seeds[0]}-{seeds[-1]})")
+    for s in st.scenarios:
+        md.append(f"## {s}: {st.episodes} seeded episodes per policy (seeds {first}-{last})")
         md.append("")
         md.append(markdown_table(summary[s]))
         md.append("")
@@ -335,23 +369,23 @@ def _evaluate_all(st: _Settings) -> dict:
     md.append("")
     if map_rows:
         md.append(
-            f"## Guarantee map ({scenarios[0]}, {map_episodes} episodes per cell): "
+            f"## Guarantee map ({st.scenarios[0]}, {st.map_episodes} episodes per cell): "
             "fraction of episodes that left an envelope"
         )
         md.append("")
         md.append(_map_markdown(map_rows))
-    (out / "summary.md").write_text("\n".join(md) + "\n")
-    if plots:
-        from ..viz.plotting import evaluation_figures
+    return "\n".join(md) + "\n"
 
-        evaluation_figures(summary, records, map_rows, load_scenario(scenarios[0]), out)
-        curves = _learning_curves(judged[scenarios[0]])
-        if curves:
-            from ..viz.plotting import learning_curves_figure
 
-            learning_curves_figure(curves, out / "learning_curves.png")
-    result["files"] = sorted(p.name for p in out.iterdir() if p.is_file())
-    return result
+def _write_figures(st: _Settings, summary: dict, reports, map_rows, judged_first: list) -> None:
+    """The errors against the envelopes, the satisfaction bars, the map, the curves."""
+    from ..viz.plotting import evaluation_figures, learning_curves_figure
+
+    records = {(rep.scenario, rep.policy): rep.trace for rep in reports}
+    evaluation_figures(summary, records, map_rows, load_scenario(st.scenarios[0]), st.out)
+    curves = _learning_curves(judged_first)
+    if curves:
+        learning_curves_figure(curves, Path(st.out) / "learning_curves.png")
 
 
 def _learning_curves(judged: list) -> dict:

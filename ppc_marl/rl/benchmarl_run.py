@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 __all__ = ["run_benchmarl", "export_actor", "actor_weights", "main"]
 
@@ -89,38 +90,111 @@ def run_benchmarl(
     scenario: str | None = None,
     n_slots: int | None = None,
     envs_per_worker: int = ENVS_PER_WORKER,
-    frames_per_batch: int = FRAMES_PER_BATCH,
+    frames_per_batch: int | None = None,
     seed: int = 0,
     export: str | Path | None = None,
     hyper: dict | None = None,
 ) -> dict:
     """Run one BenchMARL experiment; returns it, its folder, frames and frames per second.
 
-    ``n_slots``: neighbour slots per observation (formation task; default: the tree's
-    largest degree, :func:`~ppc_marl.rl.benchmarl_task.task_options`). ``export``: a
-    folder for the trained actor and the learning curve (formation task only).
-    ``hyper``: overrides of BenchMARL's algorithm config (e.g. ``{"entropy_coef": 0.0}``)
-    and of its experiment config (keys ``experiment.NAME``, e.g.
-    ``{"experiment.on_policy_n_minibatch_iters": 10}``).
+    ``frames_per_batch``: frames collected per training iteration (default: the smaller
+    of ``max_frames`` and :data:`FRAMES_PER_BATCH`, said on stdout, so that a short first
+    run is accepted). ``n_slots``: neighbour slots per observation (formation task;
+    default: the tree's largest degree, :func:`~ppc_marl.rl.benchmarl_task.task_options`).
+    ``export``: a folder for the trained actor and the learning curve (formation task
+    only). ``hyper``: overrides of BenchMARL's algorithm config (e.g.
+    ``{"entropy_coef": 0.0}``) and of its experiment config (keys ``experiment.NAME``,
+    e.g. ``{"experiment.on_policy_n_minibatch_iters": 10}``).
+
+    Raises
+    ------
+    ValueError
+        An unknown algorithm or setting, a formation-only option on another task, or
+        ``max_frames`` below an explicit ``frames_per_batch``.
     """
     import torch
-    from benchmarl.algorithms import IppoConfig, MappoConfig
-    from benchmarl.experiment import Experiment, ExperimentConfig
+    from benchmarl.experiment import Experiment
     from benchmarl.models.mlp import MlpConfig
 
     torch.set_num_threads(2)
+    algo_class = _algorithm_class(algorithm)
+    _check_task_options(task, n_slots=n_slots, export=export)
+    frames_per_batch = _frames_per_batch(max_frames, frames_per_batch)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    config = _experiment_config(max_frames, envs_per_worker, frames_per_batch, out)
+    algo_config = algo_class.get_from_yaml()
+    _apply_hyper(config, algo_config, hyper or {})
+    the_task = _task(task, scenario)
+    if n_slots is not None:
+        the_task.config["n_slots"] = int(n_slots)
+    curve = None if export is None else _learning_curve(the_task, Path(export), max_frames)
+    experiment = Experiment(
+        task=the_task,
+        algorithm_config=algo_config,
+        model_config=MlpConfig.get_from_yaml(),
+        critic_model_config=MlpConfig.get_from_yaml(),
+        seed=seed,
+        config=config,
+        callbacks=[] if curve is None else [curve.callback],
+    )
+    t0 = time.perf_counter()
+    experiment.run()
+    seconds = time.perf_counter() - t0
+    frames = int(experiment.total_frames)
+    if curve is not None:
+        run = {"algo": algorithm, "seed": seed, "frames": frames, "seconds": seconds}
+        run.update(envs_per_worker=envs_per_worker, frames_per_batch=frames_per_batch)
+        _export_run(experiment, curve, Path(export), run, hyper or {})
+    return {
+        "experiment": experiment,
+        "folder": str(experiment.folder_name),
+        "frames": frames,
+        "seconds": seconds,
+        "frames_per_second": frames / seconds,
+    }
+
+
+def _algorithm_class(algorithm: str):
+    """BenchMARL's config class of ``algorithm`` (``mappo`` or ``ippo``)."""
+    from benchmarl.algorithms import IppoConfig, MappoConfig
+
     algorithms = {"mappo": MappoConfig, "ippo": IppoConfig}
     if algorithm not in algorithms:
         raise ValueError(f"--algorithm must be one of {sorted(algorithms)}, got {algorithm!r}")
-    for flag, given in (("--n-slots", n_slots is not None), ("--export", export is not None)):
-        if given and task != "formation":
-            raise ValueError(f"{flag} needs the formation task")
+    return algorithms[algorithm]
+
+
+def _check_task_options(task: str, **given) -> None:
+    """Refuse the formation-only options (``n_slots``, ``export``) on another task."""
+    for name, value in given.items():
+        if value is not None and task != "formation":
+            raise ValueError(f"--{name.replace('_', '-')} needs the formation task")
+
+
+def _frames_per_batch(max_frames: int, frames_per_batch: int | None) -> int:
+    """The batch: as given (at most ``max_frames``), else the smaller of ``max_frames`` and
+    :data:`FRAMES_PER_BATCH`, said on stdout."""
+    if frames_per_batch is None:
+        frames_per_batch = min(int(max_frames), FRAMES_PER_BATCH)
+        if frames_per_batch < FRAMES_PER_BATCH:
+            print(
+                f"frames per batch: {frames_per_batch} (the smaller of --max-frames and the "
+                f"default {FRAMES_PER_BATCH}; --frames-per-batch to choose)",
+                flush=True,
+            )
     if max_frames < frames_per_batch:
         raise ValueError(
             f"--max-frames ({max_frames}) must be at least --frames-per-batch ({frames_per_batch})"
         )
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    return int(frames_per_batch)
+
+
+def _experiment_config(max_frames: int, envs_per_worker: int, frames_per_batch: int, out: Path):
+    """BenchMARL's experiment config of this run: CSV logs in ``out``, no evaluation or
+    rendering, a checkpoint at the end."""
+    from benchmarl.experiment import ExperimentConfig
+
     config = ExperimentConfig.get_from_yaml()
     config.max_n_frames = int(max_frames)
     config.on_policy_n_envs_per_worker = int(envs_per_worker)
@@ -130,72 +204,64 @@ def run_benchmarl(
     config.evaluation = False
     config.save_folder = str(out)
     config.checkpoint_at_end = True
-    algo_config = algorithms[algorithm].get_from_yaml()
-    for key, value in (hyper or {}).items():
+    return config
+
+
+def _apply_hyper(config, algo_config, hyper: dict) -> None:
+    """Set ``hyper``'s settings: ``experiment.NAME`` on ``config``, the rest on
+    ``algo_config``; an unknown name raises ``ValueError``."""
+    for key, value in hyper.items():
         target, name = (config, key[11:]) if key.startswith("experiment.") else (algo_config, key)
         if not hasattr(target, name):
             raise ValueError(f"unknown BenchMARL setting {key!r}")
         setattr(target, name, value)
-    the_task = _task(task, scenario)
-    if n_slots is not None:
-        the_task.config["n_slots"] = int(n_slots)
-    callbacks = []
-    if export is not None:
-        from ..scenario.loading import load_scenario
-        from .benchmarl_task import task_options
 
-        scn_name, options = task_options(the_task.config)
-        n_agents, slots = load_scenario(scn_name).n_agents, options["n_slots"]
-        from .benchmarl_curve import LearningCurve
 
-        every = max_frames * n_agents // 20
-        callbacks.append(LearningCurve(Path(export), scn_name, n_agents, every))
-    experiment = Experiment(
-        task=the_task,
-        algorithm_config=algo_config,
-        model_config=MlpConfig.get_from_yaml(),
-        critic_model_config=MlpConfig.get_from_yaml(),
-        seed=seed,
-        config=config,
-        callbacks=callbacks,
-    )
-    t0 = time.perf_counter()
-    experiment.run()
-    seconds = time.perf_counter() - t0
-    frames = experiment.total_frames
-    result = {
-        "experiment": experiment,
-        "folder": str(experiment.folder_name),
-        "frames": int(frames),
-        "seconds": seconds,
-        "frames_per_second": frames / seconds,
+class _Export(NamedTuple):
+    """What an exported run needs: its learning-curve callback and the task's team."""
+
+    callback: object  # benchmarl_curve.LearningCurve
+    scenario: str
+    n_agents: int
+    n_slots: int
+
+
+def _learning_curve(the_task, export: Path, max_frames: int) -> _Export:
+    """The callback that judges the policy 20 times over the run into ``export``."""
+    from ..scenario.loading import load_scenario
+    from .benchmarl_curve import LearningCurve
+    from .benchmarl_task import task_options
+
+    scn_name, options = task_options(the_task.config)
+    n_agents = load_scenario(scn_name).n_agents
+    callback = LearningCurve(export, scn_name, n_agents, max_frames * n_agents // 20)
+    return _Export(callback, scn_name, n_agents, int(options["n_slots"]))
+
+
+def _export_run(experiment, curve: _Export, export: Path, run: dict, hyper: dict) -> None:
+    """The last point of the learning curve, then the actor and its ``config.yaml``."""
+    import sys
+
+    frames, n_agents = run["frames"], curve.n_agents
+    curve.callback.judge(frames * n_agents)
+    judging = curve.callback.writer.judging
+    meta = {
+        "name": export.name,
+        "algo": run["algo"],
+        "scenario": curve.scenario,
+        "n_slots": curve.n_slots,
+        "seed": run["seed"],
+        "frames": frames,
+        "trained_timesteps": frames * n_agents,
+        "envs_per_worker": int(run["envs_per_worker"]),
+        "frames_per_batch": int(run["frames_per_batch"]),
+        "hyperparameters": dict(hyper),
+        "wall_seconds": round(run["seconds"] - judging, 1),
+        "judging_seconds": round(judging, 1),
+        "benchmarl_folder": str(experiment.folder_name),
+        "command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]),
     }
-    if export is not None:
-        import sys
-
-        cb = callbacks[0]
-        cb.judge(frames * n_agents)
-        export_actor(
-            experiment.policy,
-            export,
-            {
-                "name": Path(export).name,
-                "algo": algorithm,
-                "scenario": scn_name,
-                "n_slots": int(slots),
-                "seed": seed,
-                "frames": int(frames),
-                "trained_timesteps": int(frames) * n_agents,
-                "envs_per_worker": int(envs_per_worker),
-                "frames_per_batch": int(frames_per_batch),
-                "hyperparameters": dict(hyper or {}),
-                "wall_seconds": round(seconds - cb.writer.judging, 1),
-                "judging_seconds": round(cb.writer.judging, 1),
-                "benchmarl_folder": str(experiment.folder_name),
-                "command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]),
-            },
-        )
-    return result
+    export_actor(experiment.policy, export, meta)
 
 
 def main(argv=None) -> int:
@@ -218,7 +284,13 @@ def main(argv=None) -> int:
         "the env's own default pads to 4)",
     )
     p.add_argument("--envs-per-worker", type=int, default=ENVS_PER_WORKER)
-    p.add_argument("--frames-per-batch", type=int, default=FRAMES_PER_BATCH)
+    p.add_argument(
+        "--frames-per-batch",
+        type=int,
+        default=None,
+        help=f"frames per training iteration (default: the smaller of --max-frames and "
+        f"{FRAMES_PER_BATCH})",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
         "--export",

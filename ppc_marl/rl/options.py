@@ -19,25 +19,38 @@ def _timesteps(text: str) -> int:
 
 def add_train_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """The training arguments on parser ``p``."""
-    p.add_argument("algo", choices=ALGOS)
-    p.add_argument("--scenario", default="default")
-    p.add_argument("--name", default=None, help="run name (folder under --runs)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("algo", choices=ALGOS, help="the baseline to train")
+    p.add_argument(
+        "--scenario", default="default", help="scenario name or .toml path (default: %(default)s)"
+    )
+    p.add_argument(
+        "--name",
+        default=None,
+        help="run name, the folder under --runs (default: ALGO_SCENARIO_sSEED)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="training seed (default: %(default)s)")
     p.add_argument(
         "--timesteps",
         type=_timesteps,
         default=None,
-        help="total agent-steps of the run (a resumed run continues up to it)",
+        help="total agent-steps of the run; a resumed run continues up to it "
+        "(default: the config's total_timesteps)",
     )
-    p.add_argument("--runs", default="runs", help="folder of run folders")
-    p.add_argument("--configs", default="baselines/configs")
+    p.add_argument("--runs", default="runs", help="folder of run folders (default: %(default)s)")
+    p.add_argument(
+        "--configs",
+        default="baselines/configs",
+        help="folder of ALGO.yaml hyperparameter files (default: %(default)s)",
+    )
     p.add_argument(
         "--resume",
         default=None,
-        help="a model.zip or checkpoint to continue (its run folder is appended to)",
+        help="a model.zip or checkpoint to continue, its run folder appended to (default: none)",
     )
     p.add_argument(
-        "--overwrite", action="store_true", help="replace an existing run folder of the same name"
+        "--overwrite",
+        action="store_true",
+        help="replace an existing run folder of the same name (default: refuse)",
     )
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (default: show one)")
     return p
