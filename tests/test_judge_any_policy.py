@@ -640,7 +640,7 @@ def test_report_save_writes_what_it_says_and_the_violations_read_back(tmp_path):
     made = rep.save(tmp_path / "out")
     names = {p.name for p in made}
     tables = {"episodes.csv", "violations.csv", "report.json", "report.md"}
-    assert names == tables | {"episode_errors.png"}
+    assert names == tables | {"episode_errors.png", "satisfaction_default.png"}
     assert {p.name for p in (tmp_path / "out").iterdir()} == names
     rows = _read_csv(tmp_path / "out" / "violations.csv")
     assert len(rows) == len(rep.violations)
@@ -666,9 +666,9 @@ def test_report_save_writes_what_it_says_and_the_violations_read_back(tmp_path):
         assert line.startswith(f"| {v['seed']} | {v['time']:.4f} | {v['kind']} | ")
     img = plt.imread(tmp_path / "out" / "episode_errors.png")
     assert img.ndim == 3 and min(img.shape[:2]) > 50
-    # without a trace (or figures) no figure
+    # figures=False: the tables only
     plain = ppc_marl.evaluate("zero", "default", episodes=1, max_cycles=5)
-    assert {p.name for p in plain.save(tmp_path / "plain")} == tables
+    assert {p.name for p in plain.save(tmp_path / "plain", figures=False)} == tables
 
 
 def test_worst_orders_failures_first_then_by_margin():

@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -134,6 +135,13 @@ class EvaluationReport:
         links: the closest / farthest it got).
     options : dict
         The env options the episodes ran with (:func:`compare` reuses them).
+    trace : dict or None
+        With ``evaluate(..., trace=True)``: the first episode's errors and envelopes per
+        control period (:data:`~ppc_marl.evaluation.episodes.TRACE_FIELDS`).
+    replay : callable or None
+        ``replay(seed)``: that seed's episode again, traced, as a one-episode report (how
+        :meth:`save` draws the worst episode). Set by :func:`evaluate`; not pickled (a
+        report from a worker process has none).
     """
 
     policy: str
@@ -145,6 +153,17 @@ class EvaluationReport:
     violations: list
     options: dict = field(default_factory=dict)
     trace: dict | None = field(default=None, repr=False)
+    replay: Callable[[int], EvaluationReport] | None = field(
+        default=None, repr=False, compare=False
+    )
+
+    def __getstate__(self) -> dict:
+        # the replay closes over the live policy (a torch model, a lambda): not picklable
+        return {k: v for k, v in self.__dict__.items() if k != "replay"}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self.replay = None
 
     def worst(self, k: int = 5) -> list[int]:
         """Seeds of the ``k`` episodes with the smallest margin (failures first)."""
@@ -181,10 +200,39 @@ class EvaluationReport:
                 lines.append(f"\n({len(self.violations) - 20} more in violations.csv)")
         return "\n".join(lines) + "\n"
 
+    def worst_episode(self) -> EvaluationReport | None:
+        """A report whose trace is the worst episode's (:meth:`worst`): this one when its
+        trace is of that episode, else that episode run again with :attr:`replay`, else
+        (no replay) this one if it has a trace at all (its first episode's), else None."""
+        seed = self.worst(1)[0]
+        if self.trace is not None and seed == self.seeds[0]:
+            return self
+        if self.replay is not None:
+            return self.replay(seed)
+        return self if self.trace is not None else None
+
     def save(self, out, figures: bool = True) -> list[Path]:
-        """Write ``episodes.csv``, ``violations.csv``, ``report.json``, ``report.md`` and,
-        with ``figures`` and a trace, ``episode_errors.png`` (the traced episode's errors
-        against their envelopes) under ``out``; returns the paths."""
+        """Write the report's tables and, with ``figures``, the figures ``ppc-marl
+        evaluate`` draws for one policy, under ``out``; returns the paths written.
+
+        Parameters
+        ----------
+        out : str or Path
+            The folder (created if missing).
+        figures : bool
+            Also write ``satisfaction_SCENARIO.png`` (the fraction of episodes in which
+            every envelope held and that ended in the band) and ``episode_errors.png``
+            (the worst episode's errors against their envelopes, its exits marked; see
+            :meth:`worst_episode`). ``False``: the tables only.
+
+        Returns
+        -------
+        list of Path
+            ``episodes.csv``, ``violations.csv``, ``report.json``, ``report.md``, then the
+            figures.
+        """
+        if not isinstance(figures, bool):
+            raise TypeError(f"figures must be True or False, got {figures!r}")
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         made = [
@@ -197,10 +245,19 @@ class EvaluationReport:
         _write_csv(made[1], self.violations, fields=list(_EVENT_FIELDS))
         made[2].write_text(json.dumps(self.to_dict(), indent=2, default=_json_default) + "\n")
         made[3].write_text(self.markdown())
-        if figures and self.trace is not None:
-            from ..viz.plotting import episode_errors_figure
+        if figures:
+            from ..viz.plotting import episode_errors_figure, satisfaction_figure
 
-            made.append(episode_errors_figure(self, out / "episode_errors.png"))
+            made.append(
+                satisfaction_figure(
+                    {self.policy: self.summary},
+                    self.scenario,
+                    out / f"satisfaction_{self.scenario}.png",
+                )
+            )
+            worst = self.worst_episode()
+            if worst is not None:
+                made.append(episode_errors_figure(worst, out / "episode_errors.png"))
         return made
 
     def to_dict(self) -> dict:
@@ -316,12 +373,21 @@ def evaluate(
     seeds = list(range(int(seed), int(seed) + int(episodes)))
     probe = FormationBatchEnv(scn, n_copies=1, autoreset=False, **env_options)
     judged = resolve_policy(policy, probe, batched=batched, name=name)
+    return _judge(judged, scn, seeds, on_error, trace, env_options, probe)
+
+
+def _judge(judged, scn: Scenario, seeds: list, on_error: str, trace: bool, env_options, probe):
+    """:func:`evaluate` of a resolved policy (``probe``: a one-copy env of ``scn``)."""
     venv = (
         probe
-        if judged.per_episode
+        if judged.per_episode or len(seeds) == 1
         else FormationBatchEnv(scn, n_copies=len(seeds), autoreset=False, **env_options)
     )
     res = run_episodes(judged, venv, seeds, on_error=on_error, trace=trace)
+
+    def replay(seed: int) -> EvaluationReport:
+        return _judge(judged, scn, [int(seed)], on_error, True, env_options, probe)
+
     return EvaluationReport(
         policy=judged.name,
         kind=judged.kind,
@@ -332,6 +398,7 @@ def evaluate(
         violations=res.violations,
         options={"scenario": scn, **env_options},
         trace=res.trace,
+        replay=replay,
     )
 
 

@@ -1,5 +1,13 @@
 """Figures of a rollout: the paper's Figs. 2-6 (errors against their envelopes, distances
-against the collision / connectivity bounds, control inputs). matplotlib, Agg backend."""
+against the collision / connectivity bounds, control inputs), of the judge (errors against
+envelopes, satisfaction, the guarantee map, learning curves) and of the team's drift.
+matplotlib, Agg backend.
+
+Long series are drawn from a min/max envelope copy (:func:`envelope_decimate`): at most
+:data:`DRAWN_BINS` bins per line, each keeping its smallest and largest sample in time
+order, which looks the same as every sample at the figures' resolution (a few hundred
+pixels wide) and draws many times faster. Data files (``trajectory.csv``) keep every
+sample."""
 
 from __future__ import annotations
 
@@ -12,13 +20,66 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 __all__ = [
+    "DRAWN_BINS",
+    "envelope_decimate",
     "plot_distance_errors",
     "plot_orientation_errors",
     "plot_distances",
     "plot_velocity_errors",
     "plot_inputs",
     "paper_figures",
+    "evaluation_figures",
+    "errors_vs_envelopes_figure",
+    "satisfaction_figure",
+    "guarantee_map_figure",
+    "learning_curves_figure",
+    "episode_errors_figure",
+    "plot_team_drift",
 ]
+
+#: Bins per drawn line: a few per pixel of the widest figure (10 in at 110 dpi).
+DRAWN_BINS = 2000
+
+
+def envelope_decimate(t, y, bins: int = DRAWN_BINS):
+    """A copy of the line ``(t, y)`` that looks the same when drawn: in each of ``bins``
+    consecutive runs of samples, the smallest and the largest (in time order), plus the
+    first and last sample. Lines of at most ``2 * bins`` samples come back as they are.
+
+    Parameters
+    ----------
+    t, y : array_like, shape (T,)
+    bins : int
+        >= 1.
+
+    Returns
+    -------
+    t, y : ndarray, shape (at most 2 * bins + 2,)
+    """
+    t, y = np.asarray(t), np.asarray(y)
+    if t.shape != y.shape or t.ndim != 1:
+        raise ValueError(f"t and y must be 1-D of one length, got {t.shape} and {y.shape}")
+    if isinstance(bins, bool) or int(bins) != bins or bins < 1:
+        raise ValueError(f"bins must be an integer >= 1, got {bins!r}")
+    n = len(t)
+    if n <= 2 * bins:
+        return t, y
+    width = -(-n // int(bins))
+    pad = width * -(-n // width) - n
+    runs = np.concatenate([y, np.full(pad, y[-1])]).reshape(-1, width)
+    with np.errstate(invalid="ignore"):
+        start = np.arange(runs.shape[0]) * width
+        keep = np.concatenate(
+            [[0, n - 1], start + np.argmin(runs, axis=1), start + np.argmax(runs, axis=1)]
+        )
+    keep = np.unique(np.minimum(keep, n - 1))
+    return t[keep], y[keep]
+
+
+def _line(ax, t, y, *args, **kwargs):
+    """``ax.plot`` of the line's :func:`envelope_decimate` copy."""
+    return ax.plot(*envelope_decimate(t, y), *args, **kwargs)
+
 
 _COMP_Q = (r"$\phi$", r"$\theta$", r"$\psi$")
 _COMP_V = ("$v_x$", "$v_y$", "$v_z$", r"$\omega_x$", r"$\omega_y$", r"$\omega_z$")
@@ -49,9 +110,9 @@ def plot_distance_errors(roll):
     """Fig. 2: ``e_p,k(t)`` between ``-C_col rho_p`` and ``C_con rho_p`` [m^2]."""
 
     def draw(a, k):
-        a.plot(roll.t, roll.e_p[:, k], color="C0", lw=1.4, label=r"$e^p_k$")
-        a.plot(roll.t, roll.upper_p[:, k], "r--", lw=1, label=r"$C_{con}\rho^p_k$")
-        a.plot(roll.t, roll.lower_p[:, k], "k--", lw=1, label=r"$-C_{col}\rho^p_k$")
+        _line(a, roll.t, roll.e_p[:, k], color="C0", lw=1.4, label=r"$e^p_k$")
+        _line(a, roll.t, roll.upper_p[:, k], "r--", lw=1, label=r"$C_{con}\rho^p_k$")
+        _line(a, roll.t, roll.lower_p[:, k], "k--", lw=1, label=r"$-C_{col}\rho^p_k$")
 
     return _per_edge_figure(roll, draw, r"[m$^2$]", "Distance errors and their envelopes", 3)
 
@@ -61,9 +122,9 @@ def plot_orientation_errors(roll):
 
     def draw(a, k):
         for n in range(3):
-            a.plot(roll.t, roll.e_q[:, k, n], lw=1.3, label=_COMP_Q[n])
-        a.plot(roll.t, roll.rho_q[:, k], "k--", lw=1, label=r"$\pm\rho^q_k$")
-        a.plot(roll.t, -roll.rho_q[:, k], "k--", lw=1)
+            _line(a, roll.t, roll.e_q[:, k, n], lw=1.3, label=_COMP_Q[n])
+        _line(a, roll.t, roll.rho_q[:, k], "k--", lw=1, label=r"$\pm\rho^q_k$")
+        _line(a, roll.t, -roll.rho_q[:, k], "k--", lw=1)
 
     return _per_edge_figure(roll, draw, "[rad]", "Orientation errors and their envelopes", 4)
 
@@ -73,7 +134,7 @@ def plot_distances(roll):
     scn = roll.scenario
     fig, ax = plt.subplots(figsize=(7, 3.6))
     for k in range(scn.n_edges):
-        ax.plot(roll.t, roll.distance[:, k], lw=1.5, label=_edge_label(roll, k))
+        _line(ax, roll.t, roll.distance[:, k], lw=1.5, label=_edge_label(roll, k))
     same = np.allclose(scn.d_col, scn.d_col[0]) and np.allclose(scn.d_con, scn.d_con[0])
     if same:
         ax.axhline(scn.d_col[0], color="k", ls="--", lw=1, label=r"$d_{col}$")
@@ -114,9 +175,9 @@ def plot_velocity_errors(roll):
     for i, row in enumerate(axes):
         for side, a in enumerate(row):
             for c in range(3 * side, 3 * side + 3):
-                line = a.plot(roll.t, roll.e_v[:, i, c], lw=1.2, label=_COMP_V[c])[0]
-                a.plot(roll.t, roll.rho_v[:, i, c], "--", lw=0.8, color=line.get_color())
-                a.plot(roll.t, -roll.rho_v[:, i, c], "--", lw=0.8, color=line.get_color())
+                line = _line(a, roll.t, roll.e_v[:, i, c], lw=1.2, label=_COMP_V[c])[0]
+                _line(a, roll.t, roll.rho_v[:, i, c], "--", lw=0.8, color=line.get_color())
+                _line(a, roll.t, -roll.rho_v[:, i, c], "--", lw=0.8, color=line.get_color())
     return _finish_agent_rows(fig, axes, r"Velocity errors within $\pm\rho^v$ (dashed)")
 
 
@@ -127,7 +188,7 @@ def plot_inputs(roll):
     for i, row in enumerate(axes):
         for side, a in enumerate(row):
             for c in range(3 * side, 3 * side + 3):
-                a.plot(roll.t, roll.u[:, i, c], lw=1.1, label=names[c])
+                _line(a, roll.t, roll.u[:, i, c], lw=1.1, label=names[c])
     return _finish_agent_rows(fig, axes, "Control inputs")
 
 
@@ -153,59 +214,80 @@ def paper_figures(roll, out_dir) -> list[Path]:
 
 def evaluation_figures(summary: dict, records: dict, map_rows: list, scenario, out_dir) -> list:
     """Figures of ``ppc-marl evaluate``: each policy's normalized errors against their
-    envelopes (first seed), satisfaction bars and the guarantee map."""
+    envelopes (first seed, ``errors_vs_envelopes.png``), satisfaction bars per scenario
+    (``satisfaction_SCENARIO.png``) and the guarantee map (``guarantee_map.png``)."""
     out = Path(out_dir)
     made = []
-    keys = list(records)
-    if keys:
-        fig, axes = plt.subplots(
-            len(keys), 2, figsize=(10, 2.2 * len(keys) + 0.6), squeeze=False, sharex=True
-        )
-        for r, key in enumerate(keys):
-            rec = records[key]
-            ax_p, ax_q = axes[r]
-            if rec is None or len(rec["t"]) == 0:
-                continue
-            for k in range(rec["xi_p"].shape[1]):
-                ax_p.plot(rec["t"], rec["xi_p"][:, k], lw=1.1, label=f"edge {k}")
-            ax_p.axhline(scenario.c_con[0], color="r", ls="--", lw=0.9)
-            ax_p.axhline(-scenario.c_col[0], color="k", ls="--", lw=0.9)
-            ax_p.set_ylabel(r"$\xi_p$")
-            ax_p.set_title(f"{key[1]} ({key[0]}): distance", fontsize=9, loc="left")
-            for k in range(rec["xi_q"].shape[1]):
-                ax_q.plot(rec["t"], np.abs(rec["xi_q"][:, k]).max(axis=1), lw=1.1)
-            ax_q.axhline(1.0, color="r", ls="--", lw=0.9)
-            ax_q.set_ylabel(r"max$_n |\xi_q|$")
-            ax_q.set_title("orientation", fontsize=9, loc="left")
-            for a in (ax_p, ax_q):
-                a.grid(alpha=0.3)
-        axes[0, 0].legend(fontsize=7, ncol=3)
-        axes[-1, 0].set_xlabel("t [s]")
-        axes[-1, 1].set_xlabel("t [s]")
-        fig.suptitle("Normalized errors against their envelopes (dashed), first seed")
-        fig.tight_layout()
-        made.append(out / "errors_vs_envelopes.png")
-        fig.savefig(made[-1], dpi=100)
-        plt.close(fig)
+    if records:
+        made.append(errors_vs_envelopes_figure(records, scenario, out / "errors_vs_envelopes.png"))
     for scn_name, per in summary.items():
-        names = list(per)
-        fig, ax = plt.subplots(figsize=(1.4 * len(names) + 3, 3.4))
-        x = np.arange(len(names))
-        ax.bar(x - 0.2, [per[n]["envelopes_held"] for n in names], 0.4, label="every envelope held")
-        ax.bar(x + 0.2, [per[n]["final_in_band"] for n in names], 0.4, label="ends in the band")
-        ax.set_xticks(x, names, rotation=20, fontsize=8)
-        ax.set_ylim(0, 1.05)
-        ax.set_ylabel("fraction of episodes")
-        ax.set_title(f"{scn_name}: satisfaction")
-        ax.legend(fontsize=8)
-        ax.grid(alpha=0.3, axis="y")
-        fig.tight_layout()
-        made.append(out / f"satisfaction_{scn_name}.png")
-        fig.savefig(made[-1], dpi=100)
-        plt.close(fig)
+        made.append(satisfaction_figure(per, scn_name, out / f"satisfaction_{scn_name}.png"))
     if map_rows:
         made.append(guarantee_map_figure(map_rows, out / "guarantee_map.png"))
     return made
+
+
+def errors_vs_envelopes_figure(records: dict, scenario, path) -> Path:
+    """``{(scenario name, policy): trace}`` (traces of
+    :func:`~ppc_marl.evaluation.report.evaluate` with ``trace=True``): one row per policy,
+    its normalized distance errors ``xi_p`` against ``-C_col`` and ``C_con`` and its
+    orientation errors ``max_n |xi_q|`` against 1. Returns ``path``."""
+    keys = list(records)
+    if not keys:
+        raise ValueError("errors_vs_envelopes_figure needs at least one trace")
+    fig, axes = plt.subplots(
+        len(keys), 2, figsize=(10, 2.2 * len(keys) + 0.6), squeeze=False, sharex=True
+    )
+    for r, key in enumerate(keys):
+        rec = records[key]
+        ax_p, ax_q = axes[r]
+        if rec is None or len(rec["t"]) == 0:
+            continue
+        for k in range(rec["xi_p"].shape[1]):
+            _line(ax_p, rec["t"], rec["xi_p"][:, k], lw=1.1, label=f"edge {k}")
+        ax_p.axhline(scenario.c_con[0], color="r", ls="--", lw=0.9)
+        ax_p.axhline(-scenario.c_col[0], color="k", ls="--", lw=0.9)
+        ax_p.set_ylabel(r"$\xi_p$")
+        ax_p.set_title(f"{key[1]} ({key[0]}): distance", fontsize=9, loc="left")
+        for k in range(rec["xi_q"].shape[1]):
+            _line(ax_q, rec["t"], np.abs(rec["xi_q"][:, k]).max(axis=1), lw=1.1)
+        ax_q.axhline(1.0, color="r", ls="--", lw=0.9)
+        ax_q.set_ylabel(r"max$_n |\xi_q|$")
+        ax_q.set_title("orientation", fontsize=9, loc="left")
+        for a in (ax_p, ax_q):
+            a.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7, ncol=3)
+    axes[-1, 0].set_xlabel("t [s]")
+    axes[-1, 1].set_xlabel("t [s]")
+    fig.suptitle("Normalized errors against their envelopes (dashed), first seed")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return Path(path)
+
+
+def satisfaction_figure(summaries: dict, scenario_name: str, path) -> Path:
+    """``{policy: summary row}`` of one scenario as bars: the fraction of episodes in
+    which every envelope held and the fraction ending in the steady-state band. Returns
+    ``path``."""
+    names = list(summaries)
+    if not names:
+        raise ValueError("satisfaction_figure needs at least one policy's summary")
+    fig, ax = plt.subplots(figsize=(1.4 * len(names) + 3, 3.4))
+    x = np.arange(len(names))
+    held = [summaries[n]["envelopes_held"] for n in names]
+    ax.bar(x - 0.2, held, 0.4, label="every envelope held")
+    ax.bar(x + 0.2, [summaries[n]["final_in_band"] for n in names], 0.4, label="ends in the band")
+    ax.set_xticks(x, names, rotation=20, fontsize=8)
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("fraction of episodes")
+    ax.set_title(f"{scenario_name}: satisfaction")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, axis="y")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return Path(path)
 
 
 def guarantee_map_figure(map_rows: list, path) -> Path:
@@ -339,3 +421,34 @@ def episode_errors_figure(report, path, edges=None):
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
+
+
+def plot_team_drift(rolls: dict):
+    """The team's vertical drift: for each ``{label: Rollout}``, the centroid's height
+    ``mean_i p_i,z`` [m] (left) and vertical velocity ``mean_i v_i,z`` [m/s] (right)
+    against time, with the steady velocity over the second half written in the legend.
+
+    Under PPC the team holds gravity with a steady velocity error inside ``rho_v`` (the
+    model-free velocity law has no integral action, and absolute position is not part of
+    the task), so it sinks at a steady rate instead of hovering. Returns the figure.
+    """
+    if not rolls:
+        raise ValueError("plot_team_drift needs at least one rollout")
+    fig, (ax_z, ax_v) = plt.subplots(1, 2, figsize=(9, 3.2))
+    for label, roll in rolls.items():
+        z = roll.p[:, :, 2].mean(axis=1)
+        vz = roll.v[:, :, 2].mean(axis=1)
+        steady = float(vz[len(vz) // 2 :].mean())
+        line = _line(ax_z, roll.t, z, lw=1.4, label=label)[0]
+        _line(ax_v, roll.t, vz, lw=1.4, color=line.get_color(), label=f"{label}: {steady:.2f} m/s")
+    ax_z.set_ylabel("centroid height [m]")
+    ax_v.set_ylabel("centroid vertical velocity [m/s]")
+    ax_v.axhline(0.0, color="k", lw=0.8)
+    for a in (ax_z, ax_v):
+        a.set_xlabel("t [s]")
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8)
+    ax_v.set_title("steady value: mean over the second half", fontsize=8, loc="left")
+    fig.suptitle("PPC holds the formation, not the altitude: the team sinks steadily")
+    fig.tight_layout()
+    return fig
