@@ -12,9 +12,10 @@ from __future__ import annotations
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from ..environments.batch import FormationBatchEnv
+from ..environments.teams import TeamBatchEnv
 from ..scenario import Scenario
 
-__all__ = ["SharedPolicyVecEnv"]
+__all__ = ["SharedPolicyVecEnv", "TeamsVecEnv"]
 
 
 class SharedPolicyVecEnv(FormationBatchEnv, VecEnv):
@@ -70,3 +71,25 @@ class SharedPolicyVecEnv(FormationBatchEnv, VecEnv):
         if isinstance(indices, int):
             return [indices]
         return indices
+
+
+class TeamsVecEnv(TeamBatchEnv, VecEnv):
+    """:class:`~ppc_marl.environments.teams.TeamBatchEnv` (copies of different sizes and
+    trees from a team distribution) as an SB3 VecEnv with an entry per agent.
+
+    Parameters are those of :class:`~ppc_marl.environments.teams.TeamBatchEnv`.
+    """
+
+    def __init__(self, teams, n_copies: int = 1, seed=None, autoreset: bool = True, **env_kwargs):
+        TeamBatchEnv.__init__(self, teams, n_copies, seed, autoreset, **env_kwargs)
+        VecEnv.__init__(self, self.num_envs, self.observation_space, self.action_space)
+
+    SETTABLE = SharedPolicyVecEnv.SETTABLE
+    get_attr = SharedPolicyVecEnv.get_attr
+    set_attr = SharedPolicyVecEnv.set_attr
+    env_method = SharedPolicyVecEnv.env_method
+    env_is_wrapped = SharedPolicyVecEnv.env_is_wrapped
+    _indices = SharedPolicyVecEnv._indices
+
+    def get_images(self):
+        return []
