@@ -11,6 +11,9 @@ from ppc_marl.environments.parallel import FormationParallelEnv
 from ppc_marl.environments.teams import TeamBatchEnv
 from ppc_marl.scenario.distribution import TeamDistribution
 
+torch = pytest.importorskip("torch")
+torch.set_num_threads(1)  # small networks on a shared 2-core machine: threads only spin
+
 
 def _single_run(scn, seed, actions, n_slots, max_cycles, stream=None):
     """One team in the single ParallelEnv: its observations and rewards per step, the
@@ -176,3 +179,55 @@ def test_bad_env_input_names_the_field():
     with pytest.raises(ValueError, match="shape"):
         venv.step(np.zeros((venv.num_envs + 1, 6)))
     assert ppc_marl.scenario.distribution.TeamDistribution is TeamDistribution
+
+
+def test_dagger_trains_the_graph_policy_on_a_team_distribution(tmp_path, monkeypatch):
+    """A short curriculum run: DAgger on trees of 2..6 agents drawn per episode. On
+    held-out teams, driving them itself, the trained network is much closer to PPC's
+    action than the untrained one (DAgger's own measure), and the run records its teams
+    and its net."""
+    import torch
+    import yaml
+    from stable_baselines3 import PPO
+
+    from ppc_marl.rl.imitation import TeamExpert, _mean_action
+    from ppc_marl.rl.training import train
+    from ppc_marl.rl.vec_env import TeamsVecEnv
+
+    monkeypatch.setenv("PPC_MARL_TORCH_THREADS", "1")  # small nets: threads only spin
+    teams = {"n_agents": [2, 6], "max_degree": [2, 4]}
+    over = {
+        "teams": teams,
+        "n_copies": 5,
+        "total_timesteps": 5 * 50 * 20,
+        "curve_every": 10**9,
+        "curve_episodes": 1,
+        "graph": {"hidden": 32, "features_dim": 32},
+        "policy_kwargs": {"net_arch": [32], "log_std_init": -3.0},
+        "hyperparameters": {"rollout_steps": 50, "gradient_steps": 200, "batch_size": 64},
+    }
+    run = train(
+        "dagger", "default", name="dg", seed=24399, runs_dir=tmp_path,
+        progress=False, overrides=over, net="graph",
+    )  # fmt: skip
+    cfg = yaml.safe_load((run / "config.yaml").read_text())
+    assert cfg["net"] == "graph" and cfg["teams"]["n_agents"] == [2, 6]
+    trained = PPO.load(run / "model.zip", device="cpu")
+
+    def on_policy_error(model) -> float:
+        held_out = TeamsVecEnv(teams, n_copies=5, seed=24400)  # trees never trained on
+        expert, obs, err = TeamExpert(held_out), held_out.reset(), []
+        for _ in range(40):
+            y = np.clip(expert.predict(obs)[0], -1, 1)
+            with torch.no_grad():
+                a = np.clip(_mean_action(model.policy, torch.as_tensor(obs)).numpy(), -1, 1)
+            err.append(((a - y) ** 2).mean())
+            obs = held_out.step(a.astype(np.float32))[0]
+        return float(np.mean(err))
+
+    fresh = PPO("MlpPolicy", TeamsVecEnv(teams, 1), seed=24399, policy_kwargs=trained.policy_kwargs)
+    assert on_policy_error(trained) < 0.5 * on_policy_error(fresh)
+    with pytest.raises(ValueError, match="residual_ppo cannot train on a team distribution"):
+        train("residual_ppo", "default", name="r", runs_dir=tmp_path, progress=False,
+              overrides={"teams": {"n_agents": [2, 3]}})  # fmt: skip
+    assert not (tmp_path / "r").exists()  # refused before anything was written

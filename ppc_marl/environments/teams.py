@@ -111,6 +111,7 @@ class TeamBatchEnv:
         self._actions = None
         self.reset_infos: list[dict] = [{} for _ in range(self.num_envs)]
         self.last_done = np.zeros(b, bool)
+        self.last_costs = np.zeros(self.num_envs)  # per entry [-], as the entries
         self.last_reason_codes = np.zeros(b, np.int64)
         if seed is not None:
             self.seed(seed)
@@ -123,6 +124,14 @@ class TeamBatchEnv:
         if sub is None:
             raise RuntimeError("reset() must be called before team()")
         return sub.scenario
+
+    def env_of(self, copy: int) -> tuple[FormationBatchEnv, int]:
+        """The batched env running copy ``copy`` now, and the copy's index in it (a
+        per-episode copy's env is a new one every episode)."""
+        g = self._group_of(copy)
+        if self._subs[g] is None:
+            raise RuntimeError("reset() must be called before env_of()")
+        return self._subs[g], self._groups[g].index(copy)
 
     def _group_of(self, copy: int) -> int:
         if not 0 <= copy < self.n_copies:
@@ -244,6 +253,7 @@ class TeamBatchEnv:
         a, self._actions = self._actions, None
         obs = np.empty((self.num_envs, self.layout.size), self.template.obs_dtype)
         rewards = np.empty(self.num_envs, np.float32)
+        self.last_costs = np.empty(self.num_envs)
         dones = np.empty(self.num_envs, bool)
         infos: list[dict] = [{}] * self.num_envs
         for g, copies in enumerate(self._groups):
@@ -251,6 +261,7 @@ class TeamBatchEnv:
             o, r, d, inf = sub.step(a[rows])
             self.last_done[copies] = sub.last_done
             self.last_reason_codes[copies] = sub.last_reason_codes
+            self.last_costs[rows] = sub.last_costs.reshape(-1)
             if self.teams.per_episode and self.autoreset and sub.last_done[0]:
                 (c,) = copies
                 nxt = self._next_episode(c, sub.engine.state.stream[0].copy())

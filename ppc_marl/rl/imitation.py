@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["DaggerSettings", "dagger"]
+__all__ = ["DaggerSettings", "dagger", "TeamExpert"]
 
 
 @dataclass(frozen=True)
@@ -50,6 +50,31 @@ class DaggerSettings:
         if not 0.0 <= out.expert_decay <= 1.0:
             raise ValueError(f"dagger expert_decay must be in [0, 1], got {out.expert_decay}")
         return out
+
+
+class TeamExpert:
+    """PPC on the entries of a :class:`~ppc_marl.environments.teams.TeamBatchEnv`: one
+    :class:`~ppc_marl.policies.PPCPolicy` per copy, built on the env running the copy's
+    current team (its parameters and memory are per team). ``predict`` as SB3's."""
+
+    def __init__(self, venv):
+        self.venv = venv
+        self._policies: dict[int, tuple] = {}
+
+    def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
+        from ..policies import PPCPolicy
+
+        out = np.empty((obs.shape[0], 6), np.float32)
+        v = self.venv
+        for c in range(v.n_copies):
+            env, _ = v.env_of(c)
+            held = self._policies.get(c)
+            if held is None or held[0] is not env:  # a new team: a new expert
+                held = (env, PPCPolicy(env))
+                self._policies[c] = held
+            rows = slice(v.offsets[c], v.offsets[c + 1])
+            out[rows] = held[1].predict(obs[rows])[0]
+        return out, None
 
 
 def _mean_action(policy, obs):
@@ -81,7 +106,10 @@ def dagger(model, venv, total_timesteps: int, settings: DaggerSettings, on_itera
         model.set_logger(configure(None, []))
 
     base = venv.unwrapped
-    expert = PPCPolicy(base)
+    sizes = getattr(base, "sizes", None)  # a TeamBatchEnv: copies of different sizes
+    expert = TeamExpert(base) if sizes is not None else PPCPolicy(base)
+    if sizes is None:
+        sizes = np.full(base.n_copies, base.n_agents)
     policy = model.policy
     params = [
         *policy.pi_features_extractor.parameters(),
@@ -89,7 +117,7 @@ def dagger(model, venv, total_timesteps: int, settings: DaggerSettings, on_itera
         *policy.action_net.parameters(),
     ]
     opt = torch.optim.Adam(params, lr=settings.learning_rate)
-    n, b = base.n_agents, base.n_copies
+    b = base.n_copies
     rng = np.random.default_rng(model.seed)
     obs = venv.reset()
     rows_x, rows_y, kept = [], [], 0
@@ -98,7 +126,7 @@ def dagger(model, venv, total_timesteps: int, settings: DaggerSettings, on_itera
     iterations = max(1, -(-int(total_timesteps) // per_iter))  # ceil
     for it in range(iterations):
         p_expert = settings.expert_decay**it
-        by_expert = np.repeat(rng.random(b) < p_expert, n)[:, None]
+        by_expert = np.repeat(rng.random(b) < p_expert, sizes)[:, None]
         xs, ys = [], []
         for _ in range(settings.rollout_steps):
             a_exp = expert.predict(obs)[0]

@@ -24,6 +24,13 @@ the command that made it), ``monitor.csv`` (SB3 monitor: episode return and leng
 ``checkpoints/``. Hyperparameters live in ``baselines/configs/ALGO.yaml``, keyed by
 scenario name.
 
+``--net graph`` (``train(..., net="graph")``) puts the permutation-invariant graph
+extractor (:mod:`ppc_marl.rl.graph_policy`; its options under the config's ``graph`` key)
+before every algorithm's network. A config's ``teams`` key (a
+:class:`~ppc_marl.scenario.distribution.TeamDistribution` spec, e.g. ``{n_agents: [2, 8],
+max_degree: [2, 4]}``) trains on copies of different teams (:data:`TEAM_ALGOS`); the
+learning curve is still judged on ``scenario``.
+
 A run never destroys an earlier one: every argument is checked before anything is
 written; an existing run folder is refused unless ``overwrite`` (replace it) or
 ``resume`` (continue its model up to the total and append to its monitor). An
@@ -40,11 +47,21 @@ from pathlib import Path
 
 from .options import ALGOS, add_train_arguments
 
-__all__ = ["train", "load_config", "ALGOS", "main", "run_from_args", "add_net_argument"]
+__all__ = [
+    "train",
+    "load_config",
+    "ALGOS",
+    "TEAM_ALGOS",
+    "main",
+    "run_from_args",
+    "add_net_argument",
+]
 _ENV_KEYS = ("n_copies", "max_cycles", "reward_weights", "team_reward", "terminate_on")
 # config keys that are not SB3 arguments: the env's, the run's and each algorithm's own
 _LAGRANGE_KEYS = ("cost_limit", "lr_lambda", "lambda_init")
 _DEMO_KEYS = ("demo_steps", "demo_fraction", "bc_weight")
+#: Algorithms that train on a team distribution (a config's ``teams`` key).
+TEAM_ALGOS = ("ppo", "ppo_lag", "sac", "dagger")
 
 
 def load_config(algo: str, scenario: str, config_dir: str | Path = "baselines/configs") -> dict:
@@ -112,7 +129,13 @@ def make_train_env(
     from .vec_env import SharedPolicyVecEnv
 
     env_kw = {k: cfg[k] for k in _ENV_KEYS if k in cfg and k != "n_copies"}
-    venv = SharedPolicyVecEnv(scenario, n_copies=int(cfg.get("n_copies", 32)), seed=seed, **env_kw)
+    n_copies = int(cfg.get("n_copies", 32))
+    if cfg.get("teams") is not None:  # a team distribution (scenario/distribution.py)
+        from .vec_env import TeamsVecEnv
+
+        venv = TeamsVecEnv(dict(cfg["teams"]), n_copies=n_copies, seed=seed, **env_kw)
+    else:
+        venv = SharedPolicyVecEnv(scenario, n_copies=n_copies, seed=seed, **env_kw)
     venv = VecMonitor(venv)
     # VecMonitor has no append mode: its writer, made as VecMonitor makes it, but appending
     venv.results_writer = ResultsWriter(
@@ -266,7 +289,15 @@ def train(
         algo, scenario, name, seed, total_timesteps, runs_dir, config_dir, resume, overwrite
     )
     cfg.update(overrides or {})
+    if cfg.get("teams") is not None:  # checked before anything is written
+        from ..scenario.distribution import TeamDistribution
 
+        if algo not in TEAM_ALGOS:
+            raise ValueError(
+                f"teams: {algo} cannot train on a team distribution (its PPC expert or "
+                f"demonstrations need one scenario); algos that can: {TEAM_ALGOS}"
+            )
+        TeamDistribution.from_spec(dict(cfg["teams"]))
     import yaml
     from stable_baselines3.common.callbacks import CheckpointCallback
 
