@@ -87,6 +87,13 @@ class FormationParallelEnv(ParallelEnv):
     reward no better than a collision's), and the observation returned is zeros.
     **Truncation**: after ``max_cycles`` steps (default ``duration / control_period``).
 
+    **Altitude is not held**: the task is distances and relative orientations only, and
+    PPC (model-free, no integral action) holds gravity with a steady velocity error
+    inside ``rho_v``, so under PPC the whole team sinks at a steady rate:
+    ``simulate("default", controller="ppc", seed=3, method="zoh")`` sinks at 0.31 m/s
+    (centroid z about -3.2 m after 10 s, every envelope held; ``chain_n8`` the same).
+    See ``docs/figures/team_drift.png`` (:func:`ppc_marl.viz.plotting.plot_team_drift`).
+
     **Arguments** (keyword; unknown names raise ``TypeError``):
 
     ====================  ==========================================================

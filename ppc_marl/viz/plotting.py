@@ -76,6 +76,23 @@ def envelope_decimate(t, y, bins: int = DRAWN_BINS):
     return t[keep], y[keep]
 
 
+def _fixed_layout(fig, *, left, bottom, top, gap, right=0.2, wgap=0.0) -> None:
+    """Margins and gaps in inches, set directly: ``tight_layout`` measures every tick
+    label first and took most of the paper figures' time."""
+    w, h = fig.get_size_inches()
+    rows, cols = fig.axes[0].get_subplotspec().get_gridspec().get_geometry()
+    cell_h = (h - top - bottom - gap * (rows - 1)) / rows
+    cell_w = (w - left - right - wgap * (cols - 1)) / cols
+    fig.subplots_adjust(
+        left=left / w,
+        right=1 - right / w,
+        bottom=bottom / h,
+        top=1 - top / h,
+        hspace=gap / cell_h,
+        wspace=wgap / cell_w,
+    )
+
+
 def _line(ax, t, y, *args, **kwargs):
     """``ax.plot`` of the line's :func:`envelope_decimate` copy."""
     return ax.plot(*envelope_decimate(t, y), *args, **kwargs)
@@ -102,7 +119,7 @@ def _per_edge_figure(roll, draw, ylabel: str, title: str, ncol: int):
     axes[0, 0].legend(loc="upper right", fontsize=8, ncol=ncol)
     axes[-1, 0].set_xlabel("t [s]")
     fig.suptitle(title)
-    fig.tight_layout()
+    _fixed_layout(fig, left=0.85, bottom=0.5, top=0.55, gap=0.45)
     return fig
 
 
@@ -146,7 +163,7 @@ def plot_distances(roll):
     ax.set_title("Neighbour distances, collision and connectivity bounds")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, ncol=3, loc="best")
-    fig.tight_layout()
+    _fixed_layout(fig, left=0.85, bottom=0.5, top=0.35, gap=0.0)
     return fig
 
 
@@ -165,7 +182,7 @@ def _finish_agent_rows(fig, axes, title: str):
     axes[-1, 0].set_xlabel("t [s]")
     axes[-1, 1].set_xlabel("t [s]")
     fig.suptitle(title)
-    fig.tight_layout()
+    _fixed_layout(fig, left=0.75, bottom=0.5, top=0.55, gap=0.42, wgap=0.75)
     return fig
 
 
