@@ -19,6 +19,7 @@ from .environments.parallel import FormationParallelEnv, env, parallel_env, raw_
 from .evaluation import EvaluationReport, PolicyError, compare, evaluate
 from .policies import ControllerPolicy, GradientPolicy, PPCPolicy, RandomPolicy, ZeroPolicy
 from .rollout.simulate import Rollout, simulate
+from .safety import Shield, shield
 from .scenario import (
     Graph,
     InitialState,
@@ -59,6 +60,7 @@ __all__ = [
     "RandomPolicy",
     "Rollout",
     "Scenario",
+    "Shield",
     "SharedPolicyVecEnv",
     "ZeroPolicy",
     "check_env",
@@ -71,6 +73,7 @@ __all__ = [
     "random_tree_scenario",
     "raw_env",
     "scenario_names",
+    "shield",
     "simulate",
 ]
 

@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from .controllers import controller
-from .controllers.base import act_rows
+from .controllers.base import act_rows, margin_rows
 from .core.aot import choose, layout_key
 from .core.records import OWN, SLOT, LocalView
 
@@ -142,6 +142,25 @@ class ControllerPolicy(_ObsPolicy):
         if self._act is None or self._act[0] != key:
             self._act = (key, choose(act_rows, args))  # typed once: see core.aot
         self._act[1](*args)
+        return out
+
+    @property
+    def memory(self) -> np.ndarray:
+        """The law's memory, one row per row of the last call ``(R, mem_width)`` (writable:
+        a shield holds a law's integral action while another policy acts)."""
+        return self._mem
+
+    def own_margins(self, rows: np.ndarray) -> np.ndarray:
+        """The normalized margin of the law's own envelope (PPC's: the velocity level) on
+        each row (R,), with the memory the last call on these rows left: call it right
+        after acting on the same rows. ``inf`` for a law without an envelope."""
+        rows = np.ascontiguousarray(rows, dtype=np.float64)
+        if self._mem.shape[0] != rows.shape[0]:
+            raise ValueError("own_margins: act on these rows first (the law's memory)")
+        out = np.empty(rows.shape[0])
+        lay = self.layout
+        args = (rows, lay.own_size, lay.n_slots, self.params, self._rows_idx, self._mem)
+        margin_rows(*args, self._view, out)
         return out
 
     def reset(self) -> None:

@@ -21,7 +21,7 @@ controllers marked ``default_baseline=True``, in the table's order
 from __future__ import annotations
 
 from ..sim.laws import register
-from . import gradient, ppc, zero
+from . import gradient, ppc, ppc_sd, zero
 from .base import Controller
 
 __all__ = ["CONTROLLERS", "Controller", "controller", "default_policies", "names"]
@@ -35,6 +35,13 @@ CONTROLLERS: dict[str, Controller] = {
             ppc,
             own_envelope=True,
             default_baseline=True,
+        ),
+        Controller(
+            "ppc_sd",
+            "PPC designed for zero-order hold: gains bounded by one control period, "
+            "certified velocity level",
+            ppc_sd,
+            own_envelope=True,
         ),
         Controller(
             "gradient",

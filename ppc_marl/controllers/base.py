@@ -29,10 +29,10 @@ from types import ModuleType
 import numpy as np
 
 from ..core.jit import kernel
-from ..sim.laws import law_act, law_init
+from ..sim.laws import law_act, law_init, law_margin
 from ..task.observation import observation_time, view_from_observation
 
-__all__ = ["Controller", "act_rows", "to_action"]
+__all__ = ["Controller", "act_rows", "margin_rows", "to_action"]
 
 
 @dataclass(frozen=True)
@@ -86,3 +86,14 @@ def act_rows(obs, own_size, n_slots, params, agent_of_row, mem, scale, view, out
             law_init(ns, view, t, params, a, mem[r])
         law_act(ns, view, t, params, a, mem[r], u, held)
         to_action(u, scale, out[r])
+
+
+@kernel
+def margin_rows(obs, own_size, n_slots, params, agent_of_row, mem, view, out) -> None:
+    """The normalized margin of the controller's own envelope (``law_margin``) on each row
+    of ``obs`` (R, size) float64, from that row and its memory row of ``mem`` (as
+    :func:`act_rows` left it): ``out`` (R,) (``inf`` for a law without an envelope)."""
+    for r in range(obs.shape[0]):
+        o = obs[r]
+        ns = view_from_observation(o, own_size, n_slots, view)
+        out[r] = law_margin(ns, view, observation_time(o), params, agent_of_row[r], mem[r])

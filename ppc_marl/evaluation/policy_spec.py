@@ -44,6 +44,7 @@ import numpy as np
 
 from ..controllers import CONTROLLERS
 from ..policies import policy_for
+from ..safety import Shield
 from ..task.observation import SLOT_SIZE
 
 __all__ = [
@@ -90,6 +91,9 @@ class JudgedPolicy:
         Called before each episode when ``per_episode``.
     spec : str or None
         The string it was resolved from (what worker processes can rebuild it from).
+    active : callable or None
+        For a shielded policy: ``() -> (copies * N,) bool``, the rows of the last ``act``
+        call that the shield's safe law acted on.
     """
 
     name: str
@@ -98,6 +102,7 @@ class JudgedPolicy:
     per_episode: bool = False
     reset: Callable[[], None] | None = None
     spec: str | None = None
+    active: Callable[[], np.ndarray] | None = None
 
 
 def _torch_threads() -> None:
@@ -135,6 +140,8 @@ def resolve_policy(policy, env, *, batched: bool | None = None, name: str | None
     n, size = env.scenario.n_agents, env.layout.size
     if isinstance(policy, JudgedPolicy):
         return policy
+    if isinstance(policy, Shield):
+        return _shielded(policy, env, name)
     if isinstance(policy, (str, os.PathLike)):
         return _from_spec(str(policy), env, name)
     label = name or _label(policy)
@@ -150,6 +157,20 @@ def resolve_policy(policy, env, *, batched: bool | None = None, name: str | None
     if batched if batched is not None else bool(getattr(policy, "batched", False)):
         return JudgedPolicy(label, "batched", policy)
     return _dict_policy(policy, policy, label)
+
+
+def _shielded(sh: Shield, env, name: str | None) -> JudgedPolicy:
+    """A :class:`~ppc_marl.safety.Shield` bound to ``env``, in the judge's convention."""
+    inner = resolve_policy(sh.policy, env)
+    bound = sh.bind(env, inner.act)
+    label = name or sh.name or f"shield({inner.name})"
+
+    def act(rows):
+        return bound.predict(rows)[0]
+
+    return JudgedPolicy(
+        label, f"shielded {inner.kind}", act, spec=sh.spec, active=lambda: bound.active
+    )
 
 
 def _label(policy) -> str:
@@ -206,6 +227,8 @@ def _predict_rows(model, label: str, n: int, size: int) -> Callable:
 
 
 def _from_spec(spec: str, env, name: str | None) -> JudgedPolicy:
+    if spec.startswith(SHIELD_PREFIX):
+        return _shielded(Shield(spec[len(SHIELD_PREFIX) :]), env, name)
     if spec in ANALYTIC:
         pol = policy_for(spec, env)
         act = pol.predict
@@ -226,6 +249,9 @@ def _from_spec(spec: str, env, name: str | None) -> JudgedPolicy:
         "model.zip, and not 'module:function'"
     )
 
+
+#: A spec ``"shield:<spec>"`` is the policy of ``<spec>`` behind the default shield.
+SHIELD_PREFIX = "shield:"
 
 #: A network exported as numpy arrays (``baselines/benchmarl_mappo.py --export``).
 ACTOR_FILE = "actor.npz"
