@@ -145,6 +145,11 @@ class ControllerPolicy(_ObsPolicy):
         return out
 
     @property
+    def row_agents(self) -> np.ndarray | None:
+        """The agent index of each row of the last call (R,) (None before any)."""
+        return self._rows_idx
+
+    @property
     def memory(self) -> np.ndarray:
         """The law's memory, one row per row of the last call ``(R, mem_width)`` (writable:
         a shield holds a law's integral action while another policy acts)."""

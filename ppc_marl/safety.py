@@ -1,46 +1,50 @@
-"""A shield for any policy: it acts as the policy while an agent's own edges and its own
-velocity are well inside their envelopes, and hands that agent over to the sampled-data
-law (``ppc_sd``) near a bound.
+"""A shield for any policy: it keeps every agent's velocity inside the sampled-data law's
+funnel by clipping the policy's force to what one held period certifiably allows, and
+hands an agent over to that law (``ppc_sd``) when one of its edges nears its envelope's
+bound.
 
 The contract is safe-control-gym's safety filter (``certify_action(state, action)`` and
 whether it changed anything), decentralized: each agent decides from its own local
-observation only (its edges' normalized errors and its own velocity against the safe
-law's funnel), so perturbing a non-neighbour leaves its shielded action unchanged.
+observation only (its edges' normalized errors, its own velocity against the safe law's
+funnel), so perturbing a non-neighbour leaves its shielded action unchanged.
 
-Per agent ``i`` at every control period, with the normalized margins of the
-observation (``1`` at zero error, ``0`` on a bound)::
+Per agent ``i`` at every control period:
 
-    m_edge,i = min over i's edges of  min(1 + xi_p / C_col, 1 - xi_p / C_con, 1 - |xi_q|)
-    m_vel,i  = 1 - max_c |v_c - v_des,c| / rho_v,c      (the safe law's own funnel)
+1. **Velocity certificate.** With ``e_v = v - v_des`` against ``ppc_sd``'s reference and
+   funnel ``rho_v``, each component of the policy's force is clipped to the interval of
+   held inputs under which ``|e_v| < rho_v`` over the whole next period for every mass (or
+   inertia) in the stated range and every drift within
+   :func:`ppc_marl.controllers.sampled_bound.drift_bounds`
+   (:func:`~ppc_marl.controllers.sampled_bound.certified_interval`). Every agent's velocity
+   then stays near the safe law's reference, whatever the policy asks: the condition under
+   which the safe law can take over (a fast team with one braking agent would tear a link).
+2. **Hand-over.** With ``m_edge,i`` the smallest normalized margin of i's edges (``1`` at
+   zero error, ``0`` on a bound: ``min(1 + xi_p / C_col, 1 - xi_p / C_con, 1 - |xi_q|)``),
+   the safe law acts when ``m_edge < edge_margin`` and hands back once
+   ``m_edge >= release * edge_margin`` (hysteresis: no chattering at the threshold).
 
-the safe law takes over when ``m_edge < edge_margin`` or ``m_vel < velocity_margin``
-and hands back once both exceed ``release`` times them (hysteresis: no chattering at the
-threshold). While the policy acts, the safe law still sees every observation (its
-funnel memory is set at the episode's first one), but its integral action is held
-(anti-windup), so it takes over with the weight estimate it last had.
-
-The margins: an agent handed over at ``m_edge`` has its edges' errors still moving for
-the periods the safe law needs to turn its velocity around; ``edge_margin`` must cover
-that travel, and ``velocity_margin`` keeps the velocity a learned policy left within
-the reach of one period of the safe law. :func:`ppc_marl.sampling_bound` reports what
-the margins cover; the defaults were measured (``docs/theory/sampled_data.md``).
+While the policy acts, the safe law still sees every observation (its funnel memory is set
+at the episode's first one) but its integral action is held (anti-windup). ``active``
+marks the agents whose action the shield changed (clipped or handed over).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .controllers import controller
 from .controllers import ppc_sd as _ppc_sd_module
+from .controllers.sampled_bound import certify_rows, plant_bounds
+from .core.records import OWN, SLOT, LocalView
 from .policies import ControllerPolicy
 
 __all__ = ["Shield", "ShieldedPolicy", "shield"]
 
-#: The defaults: the normalized margins under which the safe law takes over, and the
-#: factor above them at which it hands back.
-EDGE_MARGIN = 0.3
-VELOCITY_MARGIN = 0.3
+#: The defaults: the normalized edge margin under which the safe law takes over, and the
+#: factor above it at which it hands back.
+EDGE_MARGIN = 0.45
 RELEASE = 1.5
+#: The certified velocity funnel's share of the safe law's own ``rho_v``.
+VELOCITY_FUNNEL = 0.5
 
 
 def _check_margin(name: str, value, hi: float) -> float:
@@ -59,12 +63,15 @@ class Shield:
     policy : any policy the judge accepts
         A controller name, an SB3 model, a path, a callable, ... (see
         :func:`ppc_marl.evaluate`).
-    safe : str
-        The registered controller that takes over (default ``"ppc_sd"``).
-    edge_margin, velocity_margin : float
-        Normalized margins (0, 1) under which it takes over.
+    edge_margin : float
+        Normalized edge margin in (0, 1) under which the safe law takes over.
     release : float
-        Hands back once both margins exceed ``release`` times their thresholds (> 1).
+        Hands back once the margin is ``release`` times ``edge_margin`` (>= 1).
+    disturbance_scale : float
+        The disturbance bound the velocity certificate assumes, as a multiple of the
+        scenario's stated one (the judge's guarantee map scales the disturbances).
+    velocity_funnel : float
+        The certified funnel's share (0, 1] of the safe law's own ``rho_v``.
     name : str, optional
         The name in reports (default ``shield(<policy's name>)``).
     """
@@ -73,27 +80,28 @@ class Shield:
         self,
         policy,
         *,
-        safe: str = "ppc_sd",
         edge_margin: float = EDGE_MARGIN,
-        velocity_margin: float = VELOCITY_MARGIN,
         release: float = RELEASE,
+        disturbance_scale: float = 1.0,
+        velocity_funnel: float = VELOCITY_FUNNEL,
         name: str | None = None,
     ):
         if isinstance(policy, Shield):
             raise ValueError("shield: the policy is already shielded")
         self.policy = policy
-        self.safe = controller(safe).name
         self.edge_margin = _check_margin("edge_margin", edge_margin, 1.0)
-        self.velocity_margin = _check_margin("velocity_margin", velocity_margin, 1.0)
         self.release = float(release)
         if not self.release >= 1.0:
             raise ValueError(f"shield: release must be >= 1, got {release!r}")
-        if max(self.edge_margin, self.velocity_margin) * self.release >= 1.0:
+        if self.edge_margin * self.release >= 1.0:
             raise ValueError(
-                "shield: release * margin must stay below 1 (it could never hand back), got "
-                f"release={self.release:g}, margins {self.edge_margin:g}, "
-                f"{self.velocity_margin:g}"
+                "shield: release * edge_margin must stay below 1 (it could never hand back), "
+                f"got release={self.release:g}, edge_margin={self.edge_margin:g}"
             )
+        self.disturbance_scale = float(disturbance_scale)
+        if not self.disturbance_scale >= 0.0:
+            raise ValueError(f"shield: disturbance_scale must be >= 0, got {disturbance_scale!r}")
+        self.velocity_funnel = _check_margin("velocity_funnel", velocity_funnel, 1.0 + 1e-12)
         self.name = name
 
     @property
@@ -127,26 +135,30 @@ class ShieldedPolicy:
     def __init__(self, env, inner, config: Shield):
         self.config = config
         self.inner = inner
-        self.safe = ControllerPolicy(env, config.safe)
+        self.safe = ControllerPolicy(env, "ppc_sd")
         self.layout = self.safe.layout
         self.agents = self.safe.agents
-        self._int = (
-            slice(_ppc_sd_module.M_INT, _ppc_sd_module.M_INT + 6)
-            if config.safe == "ppc_sd"
-            else None
+        self.bounds = plant_bounds(
+            self.safe.scenario, config.disturbance_scale, config.velocity_funnel
         )
+        self._scale = self.safe.scale
+        self._view = LocalView(
+            np.zeros((max(self.layout.n_slots, 1), SLOT.width)), np.zeros(OWN.width)
+        )
+        self._int = slice(_ppc_sd_module.M_INT, _ppc_sd_module.M_INT + 6)
         self.reset()
 
     def reset(self) -> None:
         """Forget the state: the hand-over flags, the counters and the safe law's memory."""
         self.active = np.zeros(0, dtype=bool)
+        self.handed_over = np.zeros(0, dtype=bool)
         self.steps = 0
         self.interventions = 0
         self.safe.reset()
 
     @property
     def activity(self) -> float:
-        """Fraction of the agent-steps acted on by the safe law (nan before any)."""
+        """Fraction of the agent-steps whose action the shield changed (nan before any)."""
         return self.interventions / self.steps if self.steps else float("nan")
 
     def edge_margins(self, rows: np.ndarray) -> np.ndarray:
@@ -164,34 +176,45 @@ class ShieldedPolicy:
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         """Shielded actions for ``(R, size)`` rows (SB3 style): ``(actions, None)``."""
-        rows = np.ascontiguousarray(np.asarray(observation, dtype=np.float64))
+        obs = np.asarray(observation)
+        rows = np.ascontiguousarray(obs, dtype=np.float64)
         if rows.ndim != 2 or rows.shape[1] != self.layout.size:
             raise ValueError(
                 f"shield: observation rows must be (R, {self.layout.size}), got {rows.shape}"
             )
         r = rows.shape[0]
         wanted = np.asarray(self.inner(rows), dtype=np.float64).reshape(r, 6)
-        saved = None
-        if self._int is not None and self.safe.memory.shape[0] == r:
-            saved = self.safe.memory[:, self._int].copy()
+        mem = self.safe.memory
+        saved = mem[:, self._int].copy() if mem.shape[0] == r else None
         safe, _ = self.safe.predict(rows)
-        edge = self.edge_margins(rows)
-        vel = self.safe.own_margins(rows)
         c = self.config
-        danger = (edge < c.edge_margin) | (vel < c.velocity_margin)
+        edge = self.edge_margins(rows)
         first = rows[:, self.layout.own["time"].start] == 0.0
-        if self.active.shape[0] != r:
-            self.active = np.zeros(r, dtype=bool)
-        keep = self.active & ~first
-        keep &= (edge < c.release * c.edge_margin) | (vel < c.release * c.velocity_margin)
-        self.active = danger | keep
+        if self.handed_over.shape[0] != r:
+            self.handed_over = np.zeros(r, dtype=bool)
+        keep = self.handed_over & ~first & (edge < c.release * c.edge_margin)
+        self.handed_over = (edge < c.edge_margin) | keep
         if saved is not None:  # anti-windup: the integral advances only where it acts
-            idle = ~self.active & ~first
+            idle = ~self.handed_over & ~first
             self.safe.memory[idle, self._int] = saved[idle]
+        # the policy's force, clipped to the velocity certificate
+        finite = np.isfinite(self._scale)
+        u = np.where(
+            finite, np.clip(wanted, -1.0, 1.0) * np.where(finite, self._scale, 1.0), wanted
+        )
+        clipped = np.zeros(r, dtype=bool)
+        certify_rows(
+            rows, self.layout.own_size, self.layout.n_slots, self.safe.params,
+            self.safe.row_agents, self.safe.memory, self.bounds, self._view, u, clipped,
+        )  # fmt: skip
+        certified = np.where(finite, u / np.where(finite, self._scale, 1.0), u)
+        self.active = self.handed_over | clipped
         self.steps += r
         self.interventions += int(self.active.sum())
-        out = np.where(self.active[:, None], safe, wanted)
-        return out.astype(np.float32 if observation.dtype != np.float64 else np.float64), None
+        out = np.where(
+            self.handed_over[:, None], safe, np.where(clipped[:, None], certified, wanted)
+        )
+        return out.astype(np.float64 if obs.dtype == np.float64 else np.float32), None
 
     def act(self, observations: dict) -> dict:
         """Shielded actions for the ParallelEnv's observation dict."""

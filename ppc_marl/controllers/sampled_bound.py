@@ -8,12 +8,23 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from ..core.jit import kernel
+from ..core.records import L_VEL
+from ..task.observation import observation_time, view_from_observation
+from . import ppc_sd
 
-__all__ = ["DriftBounds", "drift_bounds", "certified_interval"]
+__all__ = [
+    "DriftBounds",
+    "PlantBounds",
+    "drift_bounds",
+    "plant_bounds",
+    "certified_interval",
+    "certify_rows",
+]
 
 
 @dataclass(frozen=True)
@@ -87,3 +98,77 @@ def certified_interval(e, rho_end, period, m_lo, m_hi, bias, drift, u_max):
     hi = min(hi, u_max)
     lo = max(lo, -u_max)
     return lo < hi, lo, hi
+
+
+class PlantBounds(NamedTuple):
+    """The stated plant bounds a one-period certificate uses (compiled record)."""
+
+    period: float  # control period T [s]
+    m_lo: float  # [kg]
+    m_hi: float
+    i_lo: float  # [kg m^2]
+    i_hi: float
+    gravity: float  # [m/s^2]
+    drift: np.ndarray  # (6,) drift bounds of e_v [m/s^2, rad/s^2] (DriftBounds)
+    u_max: np.ndarray  # (6,) actuator limits [N, N m]
+    funnel: float  # the certified funnel's share of ppc_sd's rho_v, (0, 1]
+
+
+def plant_bounds(scenario, disturbance_scale: float = 1.0, funnel: float = 1.0) -> PlantBounds:
+    """The record :func:`certify_rows` takes, from ``scenario``'s stated bounds."""
+    s = scenario
+    d = drift_bounds(s, disturbance_scale)
+    u = np.array([s.force_max] * 3 + [s.torque_max] * 3, dtype=float)
+    return PlantBounds(
+        float(s.control_period),
+        float(s.mass[0]),
+        float(s.mass[1]),
+        float(s.inertia[0]),
+        float(s.inertia[1]),
+        float(s.gravity),
+        d.per_component(),
+        u,
+        float(funnel),
+    )
+
+
+@kernel
+def certify_rows(obs, own_size, n_slots, params, agent_of_row, mem, bounds, view, u, changed):
+    """Clip each row's generalized force ``u`` (R, 6) [N, N m] to the held inputs that keep
+    that agent's velocity error inside ``ppc_sd``'s funnel over the next period
+    (:func:`certified_interval`; ``params``, ``mem``: ``ppc_sd``'s, as its last call on
+    these rows left them). ``changed`` (R,) is set where a component was clipped, or where
+    no input is certified (then ``u`` is left as it was and ``changed`` is True too)."""
+    T = bounds.period
+    for r in range(obs.shape[0]):
+        o = obs[r]
+        ns = view_from_observation(o, own_size, n_slots, view)
+        t = observation_time(o)
+        i = agent_of_row[r]
+        _, _, d0, d1, d2, d3, d4, d5 = ppc_sd.desired_velocity(ns, view, params)
+        vdes = (d0, d1, d2, d3, d4, d5)
+        a = params.agent
+        l_v = a[i, ppc_sd.A_L_V]
+        decay = math.exp(-l_v * t)
+        changed[r] = False
+        for c in range(6):
+            rho_inf = a[i, ppc_sd.A_RHO_INF + c]
+            rho_v = (mem[r, ppc_sd.M_RHO0 + c] - rho_inf) * decay + rho_inf
+            rho_end = bounds.funnel * (rho_v - T * l_v * (rho_v - rho_inf))
+            e = view.own[L_VEL + c] - vdes[c]
+            drift = bounds.drift[c]
+            if c < 3:
+                lo_m, hi_m = bounds.m_lo, bounds.m_hi
+                bias = -bounds.gravity if c == 2 else 0.0
+            else:
+                lo_m, hi_m = bounds.i_lo, bounds.i_hi
+                bias = 0.0
+                j = L_VEL + 3 + (c - 2) % 3
+                k = L_VEL + 3 + (c - 1) % 3
+                drift += abs(view.own[j] * view.own[k]) * (hi_m - lo_m) / lo_m
+            ok, lo, hi = certified_interval(e, rho_end, T, lo_m, hi_m, bias, drift, bounds.u_max[c])
+            if not ok:
+                changed[r] = True
+            elif u[r, c] < lo or u[r, c] > hi:
+                u[r, c] = min(hi, max(lo, u[r, c]))
+                changed[r] = True

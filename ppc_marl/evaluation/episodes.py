@@ -65,6 +65,7 @@ class _Totals:
         self.final_q = np.zeros(b)
         self.error = [None] * b  # the policy's failure, per copy
         self.reason = np.zeros(b, np.int64)  # termination reason code of each copy
+        self.shielded = np.zeros(b)  # agent-steps a shield's safe law acted on
         self.n, self.m = n, m
 
     def add(self, venv: FormationBatchEnv, rew: np.ndarray, alive: np.ndarray) -> None:
@@ -186,6 +187,8 @@ def _drive(judged, venv: FormationBatchEnv, seeds, on_error: str, trace: dict | 
             a = np.where(np.isfinite(a), a, 0.0)
             if not alive.any():
                 break
+        if judged.active is not None:
+            tot.shielded[alive] += judged.active().reshape(b, n)[alive].sum(axis=1)
         obs, rew, _, _ = venv.step(a)
         tot.add(venv, rew, alive)
         if trace is not None and alive[0]:
@@ -311,6 +314,9 @@ def _rows(judged, venv, seeds, tot: _Totals) -> list[dict]:
                 "cost_free": bool(tot.cost[c] == 0.0) and not bad,
                 "steps": steps,
                 "policy_error": tot.error[c],
+                "shield_activity": float(tot.shielded[c] / max(steps * scn.n_agents, 1))
+                if judged.active is not None
+                else math.nan,
             }
         )
     return rows

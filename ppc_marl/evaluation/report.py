@@ -83,10 +83,23 @@ COLUMNS = (
         "sum over steps of the team-mean safety cost (flags on an agent's edges)",
     ),
     ("cost_free", "cost-free", "fraction", "episodes with zero cost and no failure"),
+    (
+        "shield_activity",
+        "shield acted",
+        "mean",
+        "fraction of agent-steps on which a shield's safe law acted (nan: no shield)",
+    ),
 )
+
+
+def _mean(vals: np.ndarray) -> float:
+    """The mean; nan (without numpy's warning) when every value is nan."""
+    return float(np.nanmean(vals)) if not np.isnan(vals).all() else math.nan
+
+
 _AGGREGATE = {
     "fraction": np.mean,
-    "mean": np.mean,
+    "mean": _mean,
     "min": np.min,
     "median": np.median,
 }
