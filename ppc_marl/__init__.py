@@ -11,25 +11,40 @@ and torch, imported on use), ``viz`` and the tools (``checker``, ``cli``, ``benc
 
 import gymnasium as _gymnasium
 
-from .checker import check_env, check_scenario
-from .controllers import CONTROLLERS
-from .environments.batch import FormationBatchEnv
-from .environments.joint import FormationJointEnv
-from .environments.parallel import FormationParallelEnv, env, parallel_env, raw_env
-from .evaluation import EvaluationReport, PolicyError, compare, evaluate
-from .policies import ControllerPolicy, GradientPolicy, PPCPolicy, RandomPolicy, ZeroPolicy
-from .rollout.simulate import Rollout, simulate
-from .safety import Shield, shield
-from .scenario import (
-    Graph,
-    InitialState,
-    Scenario,
-    load_scenario,
-    random_tree_scenario,
-    scenario_names,
-)
-from .task.observation import ObservationLayout
-from .task.termination import REASONS
+#: Where each public name lives: imported on first use (PEP 562), so a command that needs
+#: only the simulator (``ppc-marl paper``) does not import the envs, the judge or PettingZoo.
+_LAZY = {
+    "check_env": "checker",
+    "check_scenario": "checker",
+    "CONTROLLERS": "controllers",
+    "FormationBatchEnv": "environments.batch",
+    "FormationJointEnv": "environments.joint",
+    "FormationParallelEnv": "environments.parallel",
+    "env": "environments.parallel",
+    "parallel_env": "environments.parallel",
+    "raw_env": "environments.parallel",
+    "EvaluationReport": "evaluation",
+    "PolicyError": "evaluation",
+    "compare": "evaluation",
+    "evaluate": "evaluation",
+    "ControllerPolicy": "policies",
+    "GradientPolicy": "policies",
+    "PPCPolicy": "policies",
+    "RandomPolicy": "policies",
+    "ZeroPolicy": "policies",
+    "Shield": "safety",
+    "shield": "safety",
+    "Rollout": "rollout.simulate",
+    "simulate": "rollout.simulate",
+    "Graph": "scenario",
+    "InitialState": "scenario",
+    "Scenario": "scenario",
+    "load_scenario": "scenario",
+    "random_tree_scenario": "scenario",
+    "scenario_names": "scenario",
+    "ObservationLayout": "task.observation",
+    "REASONS": "task.termination",
+}
 
 if "ppc_marl/Formation-v2" not in _gymnasium.registry:
     # max_episode_steps is the default scenario's duration / control period (500);
@@ -79,6 +94,12 @@ __all__ = [
 
 
 def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
     # SharedPolicyVecEnv needs stable-baselines3 (the "rl" extra): imported on first use
     if name == "SharedPolicyVecEnv":
         try:
@@ -100,3 +121,7 @@ def __getattr__(name: str):
             ) from exc
         return FormationTorchRLEnv
     raise AttributeError(f"module 'ppc_marl' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -51,12 +51,18 @@ def _metrics_table(metrics: dict) -> str:
     return "\n".join(rows)
 
 
-def _write_rollout(roll, out: Path, figures: bool) -> list[Path]:
+def _write_rollout(roll, out: Path, figures: bool, workers=None) -> list[Path]:
+    """The CSV, the metrics and (``figures``) Figs. 2-6; drawn by ``workers`` (a started
+    :class:`~ppc_marl.viz.paper.PaperFigureWorkers`) while this process writes the CSV."""
     out.mkdir(parents=True, exist_ok=True)
+    if figures and workers is not None:
+        workers.submit(roll, out)
     roll.to_csv(out / "trajectory.csv")
     (out / "metrics.json").write_text(json.dumps(roll.metrics, indent=2) + "\n")
     made = [out / "trajectory.csv", out / "metrics.json"]
-    if figures:
+    if figures and workers is not None:
+        made += workers.result()
+    elif figures:
         from .viz.plotting import paper_figures
 
         made += paper_figures(roll, out)
@@ -74,19 +80,24 @@ def _print_exits(roll) -> None:
 
 def cmd_paper(args) -> int:
     from .rollout.simulate import simulate
+    from .viz.paper import PaperFigureWorkers, auto_workers
 
-    t0 = time.perf_counter()
-    roll = simulate(
-        "paper_n4",
-        controller="ppc",
-        seed=args.seed,
-        duration=args.duration,
-        method=args.method,
-        rtol=args.rtol,
-        atol=args.atol,
-    )
-    wall = time.perf_counter() - t0
-    made = _write_rollout(roll, Path(args.out), figures=True)
+    # worker processes import matplotlib while this one simulates, then draw the figures
+    # while it writes the CSV
+    n = auto_workers() if args.figure_workers is None else args.figure_workers
+    with PaperFigureWorkers(workers=n) as workers:
+        t0 = time.perf_counter()
+        roll = simulate(
+            "paper_n4",
+            controller="ppc",
+            seed=args.seed,
+            duration=args.duration,
+            method=args.method,
+            rtol=args.rtol,
+            atol=args.atol,
+        )
+        wall = time.perf_counter() - t0
+        made = _write_rollout(roll, Path(args.out), figures=True, workers=workers)
     m = roll.metrics
     tol = f", rtol={roll.metrics['rtol']:g}, atol={roll.metrics['atol']:g}" if "rtol" in m else ""
     print(
@@ -331,6 +342,14 @@ def _add_simulation_commands(sub, controllers: list) -> None:
         type=_positive(float),
         default=None,
         help="absolute tolerance of the continuous methods (default: the package's, 1e-11)",
+    )
+    sp.add_argument(
+        "--figure-workers",
+        type=int,
+        choices=(0, 1, 2),
+        default=None,
+        help="processes drawing the figures while the CSV is written, 0: in this one "
+        "(default: 2 when two cores are free, else 0)",
     )
     sp.set_defaults(func=cmd_paper)
 

@@ -19,6 +19,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .paper import PAPER_FIGURE_NAMES  # noqa: E402
+
 __all__ = [
     "DRAWN_BINS",
     "envelope_decimate",
@@ -28,6 +30,8 @@ __all__ = [
     "plot_velocity_errors",
     "plot_inputs",
     "paper_figures",
+    "save_paper_figure",
+    "PAPER_FIGURES",
     "evaluation_figures",
     "errors_vs_envelopes_figure",
     "satisfaction_figure",
@@ -114,7 +118,7 @@ def _per_edge_figure(roll, draw, ylabel: str, title: str, ncol: int):
     for k, a in enumerate(axes[:, 0]):
         draw(a, k)
         a.set_ylabel(ylabel)
-        a.set_title(_edge_label(roll, k), fontsize=9, loc="left")
+        a.set_title(_edge_label(roll, k), fontsize=9, loc="left", y=1.0)
         a.grid(alpha=0.3)
     axes[0, 0].legend(loc="upper right", fontsize=8, ncol=ncol)
     axes[-1, 0].set_xlabel("t [s]")
@@ -160,7 +164,7 @@ def plot_distances(roll):
         ax.axhline(scn.d_des[0], color="g", ls=":", lw=1, label=r"$d_{des}$")
     ax.set_xlabel("t [s]")
     ax.set_ylabel("distance [m]")
-    ax.set_title("Neighbour distances, collision and connectivity bounds")
+    ax.set_title("Neighbour distances, collision and connectivity bounds", y=1.0)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, ncol=3, loc="best")
     _fixed_layout(fig, left=0.85, bottom=0.5, top=0.35, gap=0.0)
@@ -175,7 +179,7 @@ def _agent_rows(n: int):
 def _finish_agent_rows(fig, axes, title: str):
     for i, row in enumerate(axes):
         for a in row:
-            a.set_title(f"agent_{i}", fontsize=9, loc="left")
+            a.set_title(f"agent_{i}", fontsize=9, loc="left", y=1.0)
             a.grid(alpha=0.3)
             if i == 0:
                 a.legend(fontsize=7, ncol=3, loc="upper right")
@@ -209,24 +213,48 @@ def plot_inputs(roll):
     return _finish_agent_rows(fig, axes, "Control inputs")
 
 
+#: The paper figures' file names and drawing functions, in order.
+PAPER_FIGURES = dict(
+    zip(
+        PAPER_FIGURE_NAMES,
+        (plot_distance_errors, plot_orientation_errors, plot_distances, plot_velocity_errors)
+        + (plot_inputs,),
+        strict=True,
+    )
+)
+
+
+def save_paper_figure(roll, name: str, out_dir) -> Path:
+    """Draw the paper figure ``name`` (a key of :data:`PAPER_FIGURES`) of ``roll`` into
+    ``out_dir``. PNG at zlib level 3 (the same pixels as the default 6, in half the
+    encoding time)."""
+    fig = PAPER_FIGURES[name](roll)
+    path = Path(out_dir) / name
+    fig.savefig(path, dpi=110, pil_kwargs={"compress_level": 3})
+    plt.close(fig)
+    return path
+
+
 def paper_figures(roll, out_dir) -> list[Path]:
-    """Write Figs. 2-6 of the paper for ``roll`` as PNG files into ``out_dir``."""
+    """Write Figs. 2-6 of the paper for ``roll`` as PNG files into ``out_dir`` (in this
+    process; ``ppc-marl paper`` draws them in worker processes,
+    :class:`ppc_marl.viz.paper.PaperFigureWorkers`)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    made = []
-    for name, fn in (
-        ("fig2_distance_errors.png", plot_distance_errors),
-        ("fig3_orientation_errors.png", plot_orientation_errors),
-        ("fig4_distances.png", plot_distances),
-        ("fig5_velocity_errors.png", plot_velocity_errors),
-        ("fig6_inputs.png", plot_inputs),
-    ):
-        fig = fn(roll)
-        path = out / name
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        made.append(path)
-    return made
+    return [save_paper_figure(roll, name, out) for name in PAPER_FIGURES]
+
+
+def _warm_text(plt) -> None:
+    """Draw a small figure with the paper figures' fonts and mathtext (loads the font
+    files and builds the mathtext parser, both cached for the process)."""
+    fig, ax = plt.subplots(figsize=(2, 1))
+    ax.plot([0, 1], [0, 1], label=r"$e^p_k$ $-C_{col}\rho^p_k$ $\phi$ $\omega_x$")
+    ax.set_title("x", fontsize=9, loc="left", y=1.0)
+    ax.legend(fontsize=7)
+    ax.set_xlabel("t [s]")
+    fig.suptitle("x")
+    fig.canvas.draw()
+    plt.close(fig)
 
 
 def evaluation_figures(summary: dict, records: dict, map_rows: list, scenario, out_dir) -> list:
