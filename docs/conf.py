@@ -52,6 +52,7 @@ root_doc = "index"
 templates_path = ["_templates"]
 exclude_patterns = [
     "_build",
+    "_gen",  # pieces that pages include (made by ppc_docs)
     "README.proposed.md",  # the proposed README, not a page of the site
     "auto_examples/*.ipynb",
     "auto_examples/*.py",
@@ -61,10 +62,6 @@ exclude_patterns = [
     "examples/*",
     "figures/*.py",
     "**/__pycache__",
-]
-suppress_warnings = [
-    # the theory folder's glob toctree is empty until someone writes a page there
-    "toc.empty_glob",
 ]
 
 # -- MyST -------------------------------------------------------------------------------

@@ -398,7 +398,22 @@ def skip_reexported(app, what, name, obj, skip, options):
     return None
 
 
+def generate_theory_toc(app) -> None:
+    """``_gen/theory_toc.md``, included by ``theory.md``: a glob toctree of the pages that
+    others write into ``docs/theory/``, or nothing while there are none (an empty glob
+    would warn)."""
+    src = Path(app.srcdir)
+    out = src / "_gen"
+    out.mkdir(exist_ok=True)
+    pages = sorted((src / "theory").glob("*.md")) if (src / "theory").is_dir() else []
+    text = ""
+    if pages:
+        text = "## More\n\n```{toctree}\n:glob:\n:maxdepth: 1\n\ntheory/*\n```\n"
+    _write_if_changed(out / "theory_toc.md", text)
+
+
 def setup(app):
+    app.connect("config-inited", lambda app, config: generate_theory_toc(app))
     # before autosummary and Sphinx look for source files (config-inited comes first)
     app.connect("config-inited", lambda app, config: generate_api_pages(app))
     app.connect("config-inited", lambda app, config: generate_scenario_pages(app))
