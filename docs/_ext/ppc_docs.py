@@ -105,8 +105,14 @@ def _graph_figure(scn, path: Path) -> None:
     for a, b in edges:
         ax.plot(p[[a, b], 0], p[[a, b], 1], color="0.55", lw=0.6 if big else 1.4, zorder=1)
     sc = ax.scatter(
-        p[:, 0], p[:, 1], c=degree, cmap="viridis", s=6 if big else 120, zorder=2,
-        vmin=1, vmax=max(2, int(degree.max())),
+        p[:, 0],
+        p[:, 1],
+        c=degree,
+        cmap="viridis",
+        s=6 if big else 120,
+        zorder=2,
+        vmin=1,
+        vmax=max(2, int(degree.max())),
     )
     if not big:
         for i, (x, y) in enumerate(p[:, :2]):
@@ -238,7 +244,6 @@ API_INTERNAL = (
 
 def public_modules() -> list[str]:
     """Every importable public submodule of ppc_marl, less ``API_INTERNAL``."""
-    import importlib.util
     import pkgutil
 
     import ppc_marl
@@ -292,8 +297,20 @@ def generate_api_pages(app) -> None:
 #: Section names numpydoc knows (lower case); any other underlined heading in a docstring
 #: would be dropped by numpydoc with only a Python warning.
 NUMPYDOC_SECTIONS = {
-    "parameters", "returns", "yields", "receives", "raises", "warns", "other parameters",
-    "attributes", "methods", "see also", "notes", "warnings", "references", "examples",
+    "parameters",
+    "returns",
+    "yields",
+    "receives",
+    "raises",
+    "warns",
+    "other parameters",
+    "attributes",
+    "methods",
+    "see also",
+    "notes",
+    "warnings",
+    "references",
+    "examples",
 }
 
 

@@ -23,7 +23,7 @@ for row in rows:
 # %%
 # One heat map per policy: control period against disturbance scale.
 fig, axes = plt.subplots(1, 2, figsize=(7, 3), sharey=True)
-for ax, policy in zip(axes, ("ppc", "gradient")):
+for ax, policy in zip(axes, ("ppc", "gradient"), strict=True):
     grid = np.array(
         [
             [

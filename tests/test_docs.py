@@ -1,0 +1,94 @@
+"""The documentation site (docs/): it builds with zero warnings, its doctests pass, and
+its gallery scripts run (sphinx-gallery runs them during the html build).
+
+The build needs the ``docs`` extra (``pip install ".[docs]"``); without it the build test
+is skipped with the reason. The cheap checks (no untested code block, every ``ppc-marl``
+command on the pages parses) run everywhere.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+DOCS = ROOT / "docs"
+SPHINX_MODULES = ("sphinx", "furo", "myst_parser", "numpydoc", "sphinx_gallery", "sphinxarg")
+
+
+def _pages() -> list[Path]:
+    skip = {"_build", "auto_examples", "_gen"}
+    return [p for p in DOCS.rglob("*.md") if not skip & set(p.relative_to(DOCS).parts)]
+
+
+def _fences(text: str):
+    """(language, body) of every fenced block of a Markdown page."""
+    for m in re.finditer(r"^```(\S*)[^\n]*\n(.*?)^```", text, re.S | re.M):
+        yield m.group(1), m.group(2)
+
+
+def test_every_code_block_of_the_pages_runs():
+    # Python on a page is a doctest ({testcode}/{doctest}) or a gallery script; a plain
+    # ```python block would never run, so it could rot
+    for page in _pages():
+        if page.name == "README.proposed.md":
+            continue
+        for lang, _ in _fences(page.read_text()):
+            assert lang not in ("python", "py", "pycon", "ipython"), (
+                f"{page.relative_to(ROOT)}: a ```{lang} block is never run; make it a "
+                "{testcode} doctest or a gallery script (docs/examples/)"
+            )
+
+
+def test_every_command_on_the_pages_parses():
+    from ppc_marl.cli import build_parser
+
+    parser = build_parser()
+    seen = 0
+    for page in _pages():
+        for lang, body in _fences(page.read_text()):
+            if lang not in ("console", "bash", "sh", "shell"):
+                continue
+            for line in body.splitlines():
+                for part in line.split("&&"):
+                    words = shlex.split(part.split("#")[0])
+                    if words[:1] != ["ppc-marl"]:
+                        continue
+                    seen += 1
+                    try:
+                        parser.parse_args(words[1:])
+                    except SystemExit as exc:  # argparse's way of refusing
+                        raise AssertionError(
+                            f"{page.relative_to(ROOT)}: {' '.join(words)!r} does not parse"
+                        ) from exc
+    assert seen >= 5
+
+
+def _sphinx(builder: str, out: Path, doctrees: Path) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-b", builder]
+    cmd += ["-d", str(doctrees), str(DOCS), str(out / builder)]
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    return subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
+
+
+@pytest.mark.slow
+def test_the_docs_build_with_zero_warnings_and_their_doctests_pass(tmp_path):
+    missing = [m for m in SPHINX_MODULES if importlib.util.find_spec(m) is None]
+    if missing:
+        pytest.skip(f"the docs extra is not installed ({', '.join(missing)} missing)")
+    doctrees = tmp_path / "doctrees"
+    html = _sphinx("html", tmp_path, doctrees)
+    assert html.returncode == 0, html.stdout[-3000:] + html.stderr[-6000:]
+    assert (tmp_path / "html" / "index.html").is_file()
+    for page in ("envs/torchrl", "cli", "scenarios/gen/default", "auto_examples/index"):
+        assert (tmp_path / "html" / f"{page}.html").is_file(), page
+    doctest = _sphinx("doctest", tmp_path, doctrees)
+    assert doctest.returncode == 0, doctest.stdout[-6000:] + doctest.stderr[-3000:]
+    assert "0 failures in tests" in doctest.stdout
