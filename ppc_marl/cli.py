@@ -196,6 +196,8 @@ def cmd_evaluate(args) -> int:
             models = []
         policies = [*default_policies(), *models]
     policies = [*policies, *(p for p in args.policy if p not in policies)]
+    if args.shield:
+        policies += [f"shield:{p}" for p in policies if str(p) not in ("ppc_sd", "zero")]
     t0 = time.perf_counter()
     res = run_evaluation(
         out=args.out,
@@ -443,6 +445,12 @@ def _add_evaluate_command(sub, controllers: list) -> None:
         "module:function or file.py:function (returning a policy) (default: none)",
     )
     se.add_argument(
+        "--shield",
+        action="store_true",
+        help="also judge every policy (but zero and ppc_sd) behind ppc_marl.shield, as "
+        "'shield:<policy>' rows with the shield's activity (default: off)",
+    )
+    se.add_argument(
         "--on-error",
         choices=["raise", "fail"],
         default="raise",
@@ -467,7 +475,7 @@ def _add_evaluate_command(sub, controllers: list) -> None:
         "--periods",
         type=_positive(float),
         nargs="+",
-        default=[0.01, 0.02, 0.04, 0.06, 0.08],
+        default=[0.01, 0.02, 0.04, 0.08, 0.12, 0.16],
         help="guarantee map: control periods [s] (default: %(default)s)",
     )
     se.add_argument(

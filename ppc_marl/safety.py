@@ -18,9 +18,10 @@ Per agent ``i`` at every control period:
    (:func:`~ppc_marl.controllers.sampled_bound.certified_interval`). Every agent's velocity
    then stays near the safe law's reference, whatever the policy asks: the condition under
    which the safe law can take over (a fast team with one braking agent would tear a link).
-2. **Hand-over.** With ``m_edge,i`` the smallest normalized margin of i's edges (``1`` at
-   zero error, ``0`` on a bound: ``min(1 + xi_p / C_col, 1 - xi_p / C_con, 1 - |xi_q|)``),
-   the safe law acts when ``m_edge < edge_margin`` and hands back once
+2. **Hand-over.** The safe law acts where no force is certified (the velocity error is
+   already outside the certified funnel) and where ``m_edge < edge_margin``, with
+   ``m_edge,i`` the smallest normalized margin of i's edges (``1`` at zero error, ``0`` on
+   a bound: ``min(1 + xi_p / C_col, 1 - xi_p / C_con, 1 - |xi_q|)``); it hands back once
    ``m_edge >= release * edge_margin`` (hysteresis: no chattering at the threshold).
 
 While the policy acts, the safe law still sees every observation (its funnel memory is set

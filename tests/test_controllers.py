@@ -975,10 +975,11 @@ def test_pack_gains_values_and_rejections(scn):
 # ---------------------------------------------------------------------- 8. the registry
 def test_registry_lists_the_controllers():
     assert names() == tuple(CONTROLLERS)
-    assert set(CONTROLLERS) == {"ppc", "gradient", "zero"}
-    assert CONTROLLERS["ppc"].own_envelope
+    assert set(CONTROLLERS) == {"ppc", "ppc_sd", "gradient", "zero"}
+    assert CONTROLLERS["ppc"].own_envelope and CONTROLLERS["ppc_sd"].own_envelope
     assert not CONTROLLERS["gradient"].own_envelope and not CONTROLLERS["zero"].own_envelope
     assert controller("ppc").mem_width == 6
+    assert controller("ppc_sd").mem_width == 13
     assert controller("gradient").mem_width == 0 and controller("zero").mem_width == 0
     with pytest.raises(ValueError, match="gradient"):
         controller("pid")

@@ -4,6 +4,8 @@
 name              law
 ================  ===============================================================
 ``ppc``           the paper's prescribed performance protocol (:mod:`.ppc`)
+``ppc_sd``        PPC designed for zero-order hold: gains bounded by one control period
+                  (:mod:`.ppc_sd`)
 ``gradient``      distance gradient + damping + orientation consensus (:mod:`.gradient`)
 ``zero``          no force and no torque (:mod:`.zero`)
 ================  ===============================================================
@@ -42,6 +44,7 @@ CONTROLLERS: dict[str, Controller] = {
             "certified velocity level",
             ppc_sd,
             own_envelope=True,
+            default_baseline=True,
         ),
         Controller(
             "gradient",

@@ -137,8 +137,9 @@ def certify_rows(obs, own_size, n_slots, params, agent_of_row, mem, bounds, view
     """Clip each row's generalized force ``u`` (R, 6) [N, N m] to the held inputs that keep
     that agent's velocity error inside ``ppc_sd``'s funnel over the next period
     (:func:`certified_interval`; ``params``, ``mem``: ``ppc_sd``'s, as its last call on
-    these rows left them). ``changed`` (R,) is set where a component was clipped, or where
-    no input is certified (then ``u`` is left as it was and ``changed`` is True too)."""
+    these rows left them). ``changed`` (R,) int: 0 where ``u`` is certified as it is, 1
+    where a component was clipped, 2 where no input is certified for some component (the
+    velocity error is already outside the certified funnel; ``u`` is left as it was)."""
     T = bounds.period
     for r in range(obs.shape[0]):
         o = obs[r]
@@ -150,7 +151,7 @@ def certify_rows(obs, own_size, n_slots, params, agent_of_row, mem, bounds, view
         a = params.agent
         l_v = a[i, ppc_sd.A_L_V]
         decay = math.exp(-l_v * t)
-        changed[r] = False
+        changed[r] = 0
         for c in range(6):
             rho_inf = a[i, ppc_sd.A_RHO_INF + c]
             rho_v = (mem[r, ppc_sd.M_RHO0 + c] - rho_inf) * decay + rho_inf
@@ -168,7 +169,7 @@ def certify_rows(obs, own_size, n_slots, params, agent_of_row, mem, bounds, view
                 drift += abs(view.own[j] * view.own[k]) * (hi_m - lo_m) / lo_m
             ok, lo, hi = certified_interval(e, rho_end, T, lo_m, hi_m, bias, drift, bounds.u_max[c])
             if not ok:
-                changed[r] = True
+                changed[r] = 2
             elif u[r, c] < lo or u[r, c] > hi:
                 u[r, c] = min(hi, max(lo, u[r, c]))
-                changed[r] = True
+                changed[r] = max(changed[r], 1)
