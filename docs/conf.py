@@ -1,7 +1,8 @@
 """Sphinx configuration of the ppc_marl documentation.
 
-Build (from the repository root): ``sphinx-build -W --keep-going -b html docs docs/_build/html``
-(the gallery scripts run during the build; ``-b doctest`` runs the pages' doctests).
+Build (from the repository root): ``sphinx-build -W --keep-going -b html docs docs/_build/html``.
+The gallery scripts run during the build and the pages' doctests at its end (``ppc_docs``;
+``PPC_DOCS_DOCTEST=0`` skips them); any warning or failed doctest fails it.
 """
 
 from __future__ import annotations

@@ -1,5 +1,6 @@
-"""The documentation site (docs/): it builds with zero warnings, its doctests pass, and
-its gallery scripts run (sphinx-gallery runs them during the html build).
+"""The documentation site (docs/): it builds with zero warnings, its gallery scripts run
+(sphinx-gallery runs them during the html build) and its doctests pass (docs/_ext/ppc_docs.py
+runs them at the end of the same build).
 
 The build needs the ``docs`` extra (``pip install ".[docs]"``); without it the build test
 is skipped with the reason. The cheap checks (no untested code block, every ``ppc-marl``
@@ -71,24 +72,19 @@ def test_every_command_on_the_pages_parses():
     assert seen >= 5
 
 
-def _sphinx(builder: str, out: Path, doctrees: Path) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-b", builder]
-    cmd += ["-d", str(doctrees), str(DOCS), str(out / builder)]
-    env = {**os.environ, "MPLBACKEND": "Agg"}
-    return subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
-
-
 @pytest.mark.slow
 def test_the_docs_build_with_zero_warnings_and_their_doctests_pass(tmp_path):
     missing = [m for m in SPHINX_MODULES if importlib.util.find_spec(m) is None]
     if missing:
         pytest.skip(f"the docs extra is not installed ({', '.join(missing)} missing)")
-    doctrees = tmp_path / "doctrees"
-    html = _sphinx("html", tmp_path, doctrees)
-    assert html.returncode == 0, html.stdout[-3000:] + html.stderr[-6000:]
-    assert (tmp_path / "html" / "index.html").is_file()
-    for page in ("envs/torchrl", "cli", "scenarios/gen/default", "auto_examples/index"):
+    # the command of docs/conf.py, with the output in a temporary folder
+    cmd = [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-b", "html"]
+    cmd += ["-d", str(tmp_path / "doctrees"), str(DOCS), str(tmp_path / "html")]
+    env = {**os.environ, "MPLBACKEND": "Agg", "PPC_DOCS_DOCTEST": "1"}
+    run = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
+    assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-8000:]
+    for page in ("index", "envs/torchrl", "cli", "scenarios/gen/default", "api/gen/modules"):
         assert (tmp_path / "html" / f"{page}.html").is_file(), page
-    doctest = _sphinx("doctest", tmp_path, doctrees)
-    assert doctest.returncode == 0, doctest.stdout[-6000:] + doctest.stderr[-3000:]
-    assert "0 failures in tests" in doctest.stdout
+    for script in ("plot_01_env_loop", "plot_03_judge_sb3", "plot_05_rendered_episode"):
+        assert (tmp_path / "html" / "auto_examples" / f"{script}.html").is_file(), script
+    assert re.search(r"\[ppc_docs\] \d+ doctests passed", run.stdout), run.stdout[-3000:]

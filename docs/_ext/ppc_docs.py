@@ -429,7 +429,41 @@ def generate_theory_toc(app) -> None:
     _write_if_changed(out / "theory_toc.md", text)
 
 
+def run_doctests(app, exception) -> None:
+    """Run the pages' doctests at the end of the html build, on the doctrees it just
+    wrote (one command builds and tests; a second ``-b doctest`` build would read every
+    page again). A failure is a warning, so ``-W`` fails the build. ``PPC_DOCS_DOCTEST=0``
+    skips them (for quick local rebuilds)."""
+    import os
+
+    from sphinx.ext.doctest import DocTestBuilder
+
+    if exception is not None or app.builder.name != "html":
+        return
+    if os.environ.get("PPC_DOCS_DOCTEST", "1") == "0":
+        logger.info("[ppc_docs] doctests skipped (PPC_DOCS_DOCTEST=0)")
+        return
+    t0 = time.perf_counter()
+    tester = DocTestBuilder(app, app.env)
+    tester.outdir = Path(app.doctreedir)  # output.txt beside the doctrees, not in the site
+    tester.init()
+    tester.write_documents(set(app.env.found_docs))
+    status = app.statuscode
+    tester.finish()
+    app.statuscode = status  # the failure is reported as a warning instead
+    failures = tester.total_failures + tester.setup_failures + tester.cleanup_failures
+    took = time.perf_counter() - t0
+    if failures:
+        logger.warning(
+            f"[ppc_docs] {failures} of {tester.total_tries} doctests failed "
+            f"(details above and in {tester.outdir / 'output.txt'})"
+        )
+    else:
+        logger.info(f"[ppc_docs] {tester.total_tries} doctests passed in {took:.1f} s")
+
+
 def setup(app):
+    app.connect("build-finished", run_doctests)
     app.connect("config-inited", lambda app, config: generate_theory_toc(app))
     # before autosummary and Sphinx look for source files (config-inited comes first)
     app.connect("config-inited", lambda app, config: generate_api_pages(app))
