@@ -26,7 +26,10 @@ for every mass in the stated range the sampled velocity loop contracts by ``1 - 
 in ``[0, 1 - m_min / m_max]`` per period. The unknown weight and the constant part of the
 disturbance are taken by integral action, ``F <- F + beta k e_v`` once per period
 (model-free: the sampled PI loop is stable for every ``k T / m`` in ``(0, 1]`` and
-``beta`` in ``(0, 1)``, Jury's test), starting from the nominal weight ``m_mid g``.
+``beta`` in ``(0, 1)``, Jury's test), starting from the nominal weight ``m_mid g``; it
+does not integrate while the force it asks for is at the actuator's limit (anti-windup:
+at a 10 ms period a wound-up integral drove a saturated limit cycle that tore a link),
+and the force is clipped to the stated limits.
 
 What it keeps: on ``default`` every envelope at 80 ms with disturbances up to 8x, and a
 smaller final error than PPC at 20 ms (``docs/theory/sampled_data.md`` has the
@@ -82,8 +85,9 @@ AGENT = Layout(
     ("l_v", 1),  # velocity funnel rate [1/s]
     ("rho_inf", 6),  # rho_v_inf x3 [m/s], rho_omega_inf x3 [rad/s]
     ("gain_max", 6),  # secant gain caps kappa_v m_min / T x3 [N s/m], kappa_v I_min / T x3
+    ("u_max", 6),  # actuator limits force_max x3 [N], torque_max x3 [N m]
 )
-A_GAMMA, A_L_V, A_RHO_INF, A_GAIN = AGENT.start(*AGENT.names)
+A_GAMMA, A_L_V, A_RHO_INF, A_GAIN, A_UMAX = AGENT.start(*AGENT.names)
 
 
 class Params(NamedTuple):
@@ -121,6 +125,8 @@ def pack(scenario, **options) -> Params:
     a[:, A_RHO_INF : A_RHO_INF + 6] = base.agent[:, ppc.A_RHO_INF : ppc.A_RHO_INF + 6]
     a[:, A_GAIN : A_GAIN + 3] = o["kappa_v"] * m_lo / T
     a[:, A_GAIN + 3 : A_GAIN + 6] = o["kappa_v"] * i_lo / T
+    a[:, A_UMAX : A_UMAX + 3] = s.force_max
+    a[:, A_UMAX + 3 : A_UMAX + 6] = s.torque_max
     return Params(
         a,
         float(s.rho_v0_gain),
@@ -229,9 +235,15 @@ def act(ns, view, t, params, i, mem, u, held) -> None:
         kmax = a[i, A_GAIN + c]
         if abs(push) > kmax * abs(e):
             push = kmax * e
-        if advance and math.isfinite(e):
-            mem[M_INT + c] += params.beta * kmax * e
-        u[c] = -push - mem[M_INT + c]
+        u_max = a[i, A_UMAX + c]
+        uc = -push - mem[M_INT + c]
+        # conditional integration (anti-windup): not while the actuator saturates in the
+        # direction the integral would push further
+        step = params.beta * kmax * e
+        if advance and math.isfinite(e) and not (abs(uc) >= u_max and uc * step < 0.0):
+            mem[M_INT + c] += step
+            uc -= step
+        u[c] = max(-u_max, min(u_max, uc))
     held[0] += hp
     held[1] += hq
     held[2] += hv
