@@ -1,7 +1,22 @@
-"""The sampled-data guarantee: drift bounds, the one-period certificate and T*.
+"""The sampled-data velocity certificate: drift bounds and the one-period interval.
 
-See ``docs/theory/sampled_data.md`` for the derivation; every constant here is named
-there.
+Per agent and velocity component, over one held period ``[t_k, t_k + T]``::
+
+    e_v' = u / m + bias + delta,    m in [m_lo, m_hi],  |delta| <= drift
+
+(``bias``: gravity on the vertical component, known; ``delta``: the disturbance divided
+by the mass plus the rate of the reference ``v_des``, unknown). :func:`certified_interval`
+gives the held inputs under which ``|e_v| < rho_v`` on the whole period, for every such
+mass and drift; :func:`certify_rows` applies it to a policy's forces (the shield).
+
+**What is and is not proven.** Given the drift bound, the interval is exact (a proof in
+:func:`certified_interval`'s docstring, checked against hand-derived values and
+simulated worst cases in ``tests/test_sampled_data.py``). The drift bound itself is not
+yet derived from the scenario: :func:`drift_bounds` takes the disturbance amplitudes from
+the scenario but bounds the state-dependent part and the reference's rate with the
+stated assumptions :data:`ASSUMED` (absolute position, speed and body rate, reference
+acceleration). A sufficient control period T* for the whole closed loop (the edge level
+included) is not computed yet; ``docs/theory/sampled_data.md`` has the plan.
 """
 
 from __future__ import annotations
@@ -18,6 +33,7 @@ from ..task.observation import observation_time, view_from_observation
 from . import ppc_sd
 
 __all__ = [
+    "ASSUMED",
     "DriftBounds",
     "PlantBounds",
     "drift_bounds",
@@ -61,18 +77,34 @@ class DriftBounds:
         return np.array([lin, lin, lin, ang, ang, ang])
 
 
+#: Stated assumptions of :func:`drift_bounds` (not derived: see the module docstring):
+#: absolute position ``|p_c|`` [m], speed ``|v_c|`` [m/s] and body rate ``|omega_c|``
+#: [rad/s] per component, and the reference rates ``|d/dt v_des,c|`` [m/s^2] and
+#: ``|d/dt omega_des,c|`` [rad/s^2].
+ASSUMED = {"position": 10.0, "speed": 3.0, "body_rate": 3.0, "ref_acc": 2.0, "ref_ang_acc": 2.0}
+
+
 def drift_bounds(scenario, disturbance_scale: float = 1.0) -> DriftBounds:
-    """Drift bounds of ``scenario`` (placeholder constants for the reference rates)."""
+    """Drift bounds of ``scenario``: its disturbance amplitudes (times
+    ``disturbance_scale``) over the state ranges and reference rates of :data:`ASSUMED`.
+
+    The disturbance per component is ``A sin(w t) (a1 x - a2 x_dot) + gust + bias``
+    (:mod:`ppc_marl.core.dynamics`), so ``|w_f| <= A (a1 |p| + a2 |v|) + gust_clip + bias``
+    and ``|w_tau| <= A (a1 pi + a2 |omega|) + gust_clip + bias`` (Euler angles within
+    ``pi``).
+    """
     s = scenario
     amp = disturbance_scale * float(np.max(s.sinusoid_amplitude))
     a1 = float(np.max(s.sinusoid_a1))
     a2 = float(np.max(s.sinusoid_a2))
     gust = disturbance_scale * float(s.gust_clip)
     bias = disturbance_scale * float(np.max(s.bias))
-    p_max, v_max, w_max = 10.0, 3.0, 3.0
-    force = amp * (a1 * p_max + a2 * v_max) + gust + bias
-    torque = amp * (a1 * math.pi + a2 * w_max) + gust + bias
-    return DriftBounds(force, torque, 2.0, 2.0, float(s.mass[0]), float(s.inertia[0]))
+    a = ASSUMED
+    force = amp * (a1 * a["position"] + a2 * a["speed"]) + gust + bias
+    torque = amp * (a1 * math.pi + a2 * a["body_rate"]) + gust + bias
+    return DriftBounds(
+        force, torque, a["ref_acc"], a["ref_ang_acc"], float(s.mass[0]), float(s.inertia[0])
+    )
 
 
 @kernel(inline=True)
