@@ -150,6 +150,7 @@ def cmd_check(args) -> int:
         try:
             report = check_scenario(target, episodes=args.episodes, seed=args.seed)
             print(f"ok   {target}: scenario: {report}")
+            print(f"     {target}: sampling: {_sampling_note(load_scenario(target))}")
             if args.skip_env:
                 continue
             cycles = min(load_scenario(target).n_steps, args.env_cycles)
@@ -160,6 +161,20 @@ def cmd_check(args) -> int:
             print(f"FAIL {target}: {exc}")
             ok = False
     return 0 if ok else 1
+
+
+def _sampling_note(scn) -> str:
+    """One line on the scenario's control period against PPC's sampled-data limit."""
+    from .controllers.sampled_bound import ppc_unstable_period
+
+    tu = ppc_unstable_period(scn)
+    t = scn.control_period
+    verdict = "below it" if t < tu.period else "ABOVE it: PPC's velocity loop diverges there"
+    return (
+        f"control period {1e3 * t:g} ms; PPC's sampled velocity loop is unstable above "
+        f"T_u = {1e3 * tu.period:.3g} ms ({verdict}; necessary, not sufficient: no "
+        "sufficient period T* is computed yet; ppc_sd is designed for zero-order hold)"
+    )
 
 
 def _have_rl_extra() -> bool:

@@ -198,3 +198,29 @@ def test_shield_reports_activity_and_specs():
     plain = ppc_marl.evaluate("ppc", "default", 2, 99_700)
     assert all(np.isnan(r["shield_activity"]) for r in plain.episodes)
     assert np.isnan(plain.summary["shield_activity"])
+
+
+# ------------------------------------------------------------------- PPC's limit
+def test_ppc_unstable_period_against_hand_derived_values_and_simulation():
+    from ppc_marl.controllers.sampled_bound import ppc_unstable_period
+
+    scn = ppc_marl.load_scenario("default")
+    tu = ppc_unstable_period(scn)
+    # default: gamma 25, rho_v_inf 1.5, m_min 1 -> k = 100 / 2.25, T_u = 2 / k = 45 ms;
+    # rho_omega_inf 3, I_min 0.5 -> T_u = 2 * 0.5 * 9 / 100 = 90 ms
+    assert tu.translational == pytest.approx(0.045)
+    assert tu.rotational == pytest.approx(0.09)
+    assert tu.period == pytest.approx(0.045)
+    # below T_u PPC holds, well above it it never does (seeds of this file)
+    below = ppc_marl.evaluate("ppc", _at("default", 0.03), 10, 99_800)
+    above = ppc_marl.evaluate("ppc", _at("default", 0.08), 10, 99_800)
+    assert below.summary["envelopes_held"] == 1.0
+    assert above.summary["envelopes_held"] == 0.0
+
+
+def test_check_prints_the_sampling_note(capsys):
+    from ppc_marl.cli import main
+
+    assert main(["check", "default", "--skip-env", "--episodes", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "T_u = 45 ms" in out and "below it" in out

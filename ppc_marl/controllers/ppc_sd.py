@@ -69,8 +69,10 @@ M_RHO0, M_INT, M_T = MEM.start(*MEM.names)
 MEM_WIDTH = MEM.width
 
 #: Design options and their defaults, each in (0, 1]: the outer loop's share of one
-#: period (``kappa_edge``), the velocity loop's (``kappa_v``), the integral action's
-#: share of the velocity gain per period (``beta``; below 1).
+#: period well inside the envelopes (``kappa_edge``) and on their bounds
+#: (``kappa_boundary``), the normalized margin under which it rises from one to the other
+#: (``boundary_margin``), the velocity loop's share (``kappa_v``), the integral action's
+#: share of the velocity gain per period (``beta``, below 1).
 DEFAULTS = {
     "kappa_edge": 0.5,
     "kappa_boundary": 1.0,
@@ -112,8 +114,10 @@ def pack(scenario, **options) -> Params:
         raise TypeError(f"unknown ppc_sd option(s) {unknown}; valid: {sorted(DEFAULTS)}")
     o = {**DEFAULTS, **options}
     for k, val in o.items():
-        if not 0.0 < float(val) <= (1.0 if k != "beta" else 1.0 - 1e-12):
-            raise ValueError(f"ppc_sd option {k} must be in (0, 1], got {val}")
+        v = float(val)
+        if not (0.0 < v < 1.0 if k == "beta" else 0.0 < v <= 1.0):
+            interval = "(0, 1)" if k == "beta" else "(0, 1]"
+            raise ValueError(f"ppc_sd option {k} must be in {interval}, got {val}")
     s = scenario
     T = float(s.control_period)
     m_lo, m_hi = (float(x) for x in s.mass)

@@ -40,6 +40,8 @@ __all__ = [
     "plant_bounds",
     "certified_interval",
     "certify_rows",
+    "UnstablePeriod",
+    "ppc_unstable_period",
 ]
 
 
@@ -205,3 +207,45 @@ def certify_rows(obs, own_size, n_slots, params, agent_of_row, mem, bounds, view
             elif u[r, c] < lo or u[r, c] > hi:
                 u[r, c] = min(hi, max(lo, u[r, c]))
                 changed[r] = max(changed[r], 1)
+
+
+@dataclass(frozen=True)
+class UnstablePeriod:
+    """Where PPC's sampled velocity loop is unstable at its steady state (a *necessary*
+    condition for PPC under zero-order hold, not a sufficient one).
+
+    Attributes
+    ----------
+    period : float
+        ``T_u`` [s]: above it, the lightest body's linearized velocity loop diverges.
+    translational, rotational : float
+        ``T_u`` of the force and of the torque loop [s] (``period`` is the smaller).
+    gain : float
+        PPC's velocity gain at zero error and steady state, ``4 gamma / rho_v_inf^2``
+        [N s/m] (the smallest over agents).
+    """
+
+    period: float
+    translational: float
+    rotational: float
+    gain: float
+
+
+def ppc_unstable_period(scenario) -> UnstablePeriod:
+    """``T_u`` of PPC's velocity loop on ``scenario`` (see :class:`UnstablePeriod`).
+
+    Near zero error ``eps(xi) = 2 xi + O(xi^3)`` and ``r(xi) = 2 + O(xi^2)``, so PPC's
+    ``u = -gamma r eps / rho_v`` is ``-k e_v`` with ``k = 4 gamma / rho_v^2``. Held for
+    ``T``, the error of a body of mass ``m`` (without the outer loop and the disturbance)
+    follows ``e_{n+1} = (1 - k T / m) e_n``: it diverges once ``k T / m > 2``, first for the
+    lightest body, i.e. for ``T > T_u = 2 m_min / k`` (``I_min`` for the torque loop), with
+    ``rho_v`` at its floor ``rho_v_inf`` (the largest gain PPC reaches inside the funnel's
+    centre). The outer loop and the disturbances do not make it stable again.
+    """
+    s = scenario
+    gamma = np.asarray(s.gamma, dtype=float) * np.ones(s.n_agents)
+    k_v = 4.0 * gamma / np.asarray(s.rho_v_inf, dtype=float) ** 2
+    k_w = 4.0 * gamma / np.asarray(s.rho_omega_inf, dtype=float) ** 2
+    t_v = float(np.min(2.0 * float(s.mass[0]) / k_v))
+    t_w = float(np.min(2.0 * float(s.inertia[0]) / k_w))
+    return UnstablePeriod(min(t_v, t_w), t_v, t_w, float(np.min(k_v)))
