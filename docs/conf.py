@@ -65,6 +65,21 @@ exclude_patterns = [
     "**/__pycache__",
 ]
 
+# Every cross-reference must resolve (ppc_docs.resolve_short_names finds the ones written
+# relative to where they stand). Not checked: other projects (no inventories are fetched:
+# the build does not use the network) and the undocumented internals.
+nitpicky = True
+nitpick_ignore_regex = [
+    (
+        r"py:.*",
+        r"(numpy|np|torch|stable_baselines3|pettingzoo|gymnasium|torchrl|tensordict|benchmarl|ray|matplotlib|scipy|numba)(\..*)?",
+    ),
+    (r"py:.*", r"ppc_marl\.(core|sim|aot_build|environments\.(engine|kernels|step))(\..*)?"),
+    (r"py:.*", r"(.*\.)?_[^.]*"),  # private names
+]
+if not hasattr(ppc_marl, "sampling_bound"):  # named by ppc_sd's docstring; being written
+    nitpick_ignore_regex.append((r"py:func", r"ppc_marl\.sampling_bound"))
+
 # -- MyST -------------------------------------------------------------------------------
 myst_enable_extensions = ["colon_fence", "dollarmath", "deflist"]
 myst_heading_anchors = 3

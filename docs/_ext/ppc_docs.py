@@ -121,7 +121,7 @@ def _graph_figure(scn, path: Path) -> None:
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.set_title(f"{scn.name}: {scn.n_agents} agents, {len(edges)} edges (episode seed 0)")
+    ax.set_title(f"{scn.name}: {scn.n_agents} agents, {len(edges)} edges (seed 0)", fontsize=9)
     fig.subplots_adjust(left=0.14, right=0.97, bottom=0.12, top=0.91)
     fig.savefig(path)
     plt.close(fig)
@@ -149,13 +149,22 @@ def _ppc_rows(name: str) -> list[str]:
 
 
 def _sampling_line(scn) -> list[str]:
+    """The sufficient control period of ``ppc_marl.sampling_bound(scenario)``, if the
+    package has that function (a failure is a build warning naming the scenario)."""
     import ppc_marl
 
     bound = getattr(ppc_marl, "sampling_bound", None)
     if bound is None:
         return []
-    value = bound(scn)
-    text = f"{value:.4g} s" if isinstance(value, (int, float, np.floating)) else f"`{value}`"
+    try:
+        value = bound(scn)
+    except Exception as exc:  # the page is still written; -W fails the build
+        logger.warning(f"[ppc_docs] ppc_marl.sampling_bound({scn.name!r}) raised {exc!r}")
+        return []
+    if isinstance(value, int | float | np.floating | np.integer):
+        text = f"{float(value):.4g} s" if np.isfinite(value) and value > 0 else f"`{value}`"
+    else:
+        text = f"`{value!r}`"
     return [
         f"**Sufficient control period**: {text} (`ppc_marl.sampling_bound(scenario)`; the "
         f"scenario's own control period is {scn.control_period:g} s).",
@@ -462,7 +471,51 @@ def run_doctests(app, exception) -> None:
         logger.info(f"[ppc_docs] {tester.total_tries} doctests passed in {took:.1f} s")
 
 
+def resolve_short_names(app, env, node, contnode):
+    """Resolve a docstring's Python reference written relative to where it stands
+    (``evaluate``, ``FormationParallelEnv.reset``, ``step_async`` inside its class,
+    ``ppc_marl.scenario.Scenario`` for the re-exported ``ppc_marl.Scenario``): the object
+    documented under a name ending in the target, preferring the one in the same class,
+    then the shortest (the top-level) name. Anything else stays unresolved (nitpicky)."""
+    if node.get("refdomain") != "py":
+        return None
+    target = node.get("reftarget", "")
+    if not target or target.startswith("_"):
+        return None
+    domain = env.get_domain("py")
+    objects = domain.objects
+    here = node.get("py:module")
+    if node.get("reftype") == "mod" and here and "." not in target:
+        full = f"{here}.{target}"  # a sibling module named relative to its package
+        if full in objects:
+            target = full
+        elif any(full == m or full.startswith(m + ".") for m in API_INTERNAL):
+            return contnode  # an internal module: its name, without a link
+    if node.get("reftype") == "mod" and "." not in target:
+        if any(m.endswith("." + target) for m in API_INTERNAL):
+            return contnode  # (in a summary table, which has no module context)
+    tail = target.rsplit(".", 1)[-1]
+    names = [n for n in objects if n == target or n.endswith("." + target)]
+    if not names and "." in target:  # a re-export: ppc_marl.scenario.Scenario
+        names = [n for n in objects if n == f"ppc_marl.{tail}"]
+    cls = node.get("py:class")
+    if cls and len(names) > 1:
+        inside = [n for n in names if n.endswith(f"{cls}.{target}")]
+        names = inside or names
+    if not names:
+        return None
+    best = min(names, key=lambda n: (n.count("."), n))
+    if sum(1 for n in names if n.count(".") == best.count(".")) > 1 and not cls:
+        return None  # ambiguous: leave it to nitpicky
+    plain = node.deepcopy()
+    plain.attributes.pop("refspecific", None)  # look the full name up as it is
+    return domain.resolve_xref(
+        env, node["refdoc"], app.builder, node["reftype"], best, plain, contnode
+    )
+
+
 def setup(app):
+    app.connect("missing-reference", resolve_short_names)
     app.connect("build-finished", run_doctests)
     app.connect("config-inited", lambda app, config: generate_theory_toc(app))
     # before autosummary and Sphinx look for source files (config-inited comes first)
