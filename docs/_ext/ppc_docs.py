@@ -172,6 +172,29 @@ def _sampling_line(scn) -> list[str]:
     ]
 
 
+def _unstable_line(scn) -> list[str]:
+    """PPC's sampled-data limit T_u (a necessary condition), if the package computes it."""
+    import importlib
+
+    try:
+        module = importlib.import_module("ppc_marl.controllers.sampled_bound")
+    except ImportError:
+        return []
+    unstable = getattr(module, "ppc_unstable_period", None)
+    if unstable is None:
+        return []
+    tu = unstable(scn).period
+    verdict = "below it" if scn.control_period < tu else "**above it**: held, PPC diverges"
+    return [
+        f"**PPC's sampled-data limit**: its velocity loop, held for a period, is unstable "
+        f"above T_u = {1e3 * tu:.3g} ms; this scenario's control period is "
+        f"{1e3 * scn.control_period:g} ms ({verdict}). A necessary condition, not a "
+        "sufficient one (`ppc_marl.controllers.sampled_bound.ppc_unstable_period`; "
+        "{doc}`../../guarantees`).",
+        "",
+    ]
+
+
 def scenario_page(path: Path, out_dir: Path, judge: bool = True) -> str:
     """The Markdown page of one scenario file; draws its graph into ``out_dir``."""
     import ppc_marl
@@ -196,6 +219,7 @@ def scenario_page(path: Path, out_dir: Path, judge: bool = True) -> str:
         "",
     ]
     lines += _sampling_line(scn)
+    lines += _unstable_line(scn)
     lines += ["## What PPC achieves", ""]
     if judge and scn.n_agents <= PPC_MAX_AGENTS:
         lines += _ppc_rows(name)
