@@ -148,6 +148,23 @@ def _ppc_rows(name: str) -> list[str]:
     return lines
 
 
+def _continuous_rows(name: str) -> list[str]:
+    """PPC in continuous time (the paper's setting): one seeded run of the whole episode."""
+    import ppc_marl
+
+    roll = ppc_marl.simulate(name, controller="ppc", seed=0, method="continuous")
+    m = roll.metrics
+    held = "every envelope held" if m["envelopes_held"] else "an envelope was left"
+    return [
+        f"In continuous time, the paper's setting (the controller inside every right-hand "
+        f'side, `ppc_marl.simulate("{name}", controller="ppc", seed=0, method="continuous")`, '
+        f"computed by this build): {held}, smallest normalized margins "
+        f"p {m['min_margin_p']:.3g}, q {m['min_margin_q']:.3g}, "
+        f"v {m['min_margin_v']:.3g} (PPC's own velocity level).",
+        "",
+    ]
+
+
 def _sampling_line(scn) -> list[str]:
     """The sufficient control period of ``ppc_marl.sampling_bound(scenario)``, if the
     package has that function (a failure is a build warning naming the scenario)."""
@@ -222,6 +239,8 @@ def scenario_page(path: Path, out_dir: Path, judge: bool = True) -> str:
     lines += _unstable_line(scn)
     lines += ["## What PPC achieves", ""]
     if judge and scn.n_agents <= PPC_MAX_AGENTS:
+        lines += _continuous_rows(name)
+        lines += ["Through the env (the action held for each control period):", ""]
         lines += _ppc_rows(name)
     else:
         lines.append(
