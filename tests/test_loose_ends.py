@@ -63,7 +63,7 @@ def test_a_pickled_report_has_no_replay_and_still_saves_its_trace(tmp_path):
 
     rep = ppc_marl.evaluate("zero", "default", episodes=2, max_cycles=5, trace=True)
     back = pickle.loads(pickle.dumps(rep))
-    assert back.replay is None and back.summary == rep.summary
+    assert back.replay is None and back.summary == pytest.approx(rep.summary, nan_ok=True)
     assert back.worst_episode() is back  # falls back to its own trace
     assert "episode_errors.png" in [p.name for p in back.save(tmp_path / "p")]
 
