@@ -514,47 +514,79 @@ def run_doctests(app, exception) -> None:
         logger.info(f"[ppc_docs] {tester.total_tries} doctests passed in {took:.1f} s")
 
 
+def _lookup(path: str):
+    """The object at a dotted path (a module, then attributes), or None."""
+    import importlib
+
+    parts = path.split(".")
+    for cut in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:cut]))
+        except ImportError:
+            continue
+        for name in parts[cut:]:
+            obj = getattr(obj, name, None)
+            if obj is None:
+                return None
+        return obj
+    return None
+
+
 def resolve_short_names(app, env, node, contnode):
     """Resolve a docstring's Python reference written relative to where it stands
     (``evaluate``, ``FormationParallelEnv.reset``, ``step_async`` inside its class,
-    ``ppc_marl.scenario.Scenario`` for the re-exported ``ppc_marl.Scenario``): the object
-    documented under a name ending in the target, preferring the one in the same class,
-    then the shortest (the top-level) name. Anything else stays unresolved (nitpicky)."""
+    ``ppc_marl.scenario.Scenario`` for the re-exported ``ppc_marl.Scenario``, a target
+    broken across two lines): the object documented under a name ending in the target,
+    preferring the one in the same class, then the shortest (the top-level) name. A
+    name documented nowhere here but existing (inherited from another project's class,
+    an internal record, a dataclass field) is left as text, without a link. A name that
+    exists nowhere stays unresolved: nitpicky warns."""
+    import re
+
     if node.get("refdomain") != "py":
         return None
-    target = node.get("reftarget", "")
+    target = re.sub(r"\s+", "", node.get("reftarget", ""))
     if not target or target.startswith("_"):
         return None
     domain = env.get_domain("py")
     objects = domain.objects
     here = node.get("py:module")
-    if node.get("reftype") == "mod" and here and "." not in target:
-        full = f"{here}.{target}"  # a sibling module named relative to its package
+    cls = node.get("py:class")
+    if node.get("reftype") == "mod" and "." not in target:
+        full = f"{here}.{target}" if here else ""
         if full in objects:
             target = full
-        elif any(full == m or full.startswith(m + ".") for m in API_INTERNAL):
+        elif any(m.endswith("." + target) for m in API_INTERNAL):
             return contnode  # an internal module: its name, without a link
-    if node.get("reftype") == "mod" and "." not in target:
-        if any(m.endswith("." + target) for m in API_INTERNAL):
-            return contnode  # (in a summary table, which has no module context)
     tail = target.rsplit(".", 1)[-1]
     names = [n for n in objects if n == target or n.endswith("." + target)]
     if not names and "." in target:  # a re-export: ppc_marl.scenario.Scenario
         names = [n for n in objects if n == f"ppc_marl.{tail}"]
-    cls = node.get("py:class")
     if cls and len(names) > 1:
         inside = [n for n in names if n.endswith(f"{cls}.{target}")]
         names = inside or names
-    if not names:
-        return None
-    best = min(names, key=lambda n: (n.count("."), n))
-    if sum(1 for n in names if n.count(".") == best.count(".")) > 1 and not cls:
-        return None  # ambiguous: leave it to nitpicky
-    plain = node.deepcopy()
-    plain.attributes.pop("refspecific", None)  # look the full name up as it is
-    return domain.resolve_xref(
-        env, node["refdoc"], app.builder, node["reftype"], best, plain, contnode
-    )
+    if names:
+        best = min(names, key=lambda n: (n.count("."), n))
+        if sum(1 for n in names if n.count(".") == best.count(".")) > 1 and not cls:
+            return None  # ambiguous: leave it to nitpicky
+        plain = node.deepcopy()
+        plain.attributes.pop("refspecific", None)  # look the full name up as it is
+        return domain.resolve_xref(
+            env, node["refdoc"], app.builder, node["reftype"], best, plain, contnode
+        )
+    # documented nowhere here: text (no link) if the name exists where the reference
+    # stands (inherited from another project, a dataclass field, an imported record) or
+    # at its full path; a name that exists nowhere (a typo, a rename) stays a warning
+    for owner in ([f"{here}.{cls}"] if here and cls else []) + ([here] if here else []):
+        base = _lookup(owner)
+        if base is None:
+            continue
+        head = target.split(".")[0]
+        if head in getattr(base, "__dataclass_fields__", {}) or hasattr(base, head):
+            return contnode
+    if _lookup(target) is not None:
+        return contnode
+    return None
 
 
 def setup(app):
