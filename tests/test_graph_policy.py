@@ -186,3 +186,16 @@ def test_training_uses_it_for_every_baseline_it_fits(tmp_path):
         fe = pol.actor.features_extractor if hasattr(pol, "actor") else pol.features_extractor
         assert isinstance(fe, GraphFeaturesExtractor), algo
     venv.close()
+
+
+def test_ppc_marl_train_offers_every_net():
+    # the CLI's --net choices are written without importing torch: they must stay NETS
+    from ppc_marl.cli import build_parser
+    from ppc_marl.rl.graph_policy import NETS
+
+    p = build_parser()
+    assert p.parse_args(["train", "dagger", "--net", "graph"]).net == "graph"
+    assert p.parse_args(["train", "ppo"]).net == "mlp"
+    sub = next(a for a in p._subparsers._group_actions if a.choices).choices["train"]
+    net = next(a for a in sub._actions if "--net" in a.option_strings)
+    assert tuple(net.choices) == tuple(NETS)

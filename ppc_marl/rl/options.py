@@ -53,4 +53,12 @@ def add_train_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
         help="replace an existing run folder of the same name (default: refuse)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar (default: show one)")
+    p.add_argument(
+        "--net",
+        choices=("mlp", "graph"),  # ppc_marl.rl.graph_policy.NETS (not imported: no torch here)
+        default="mlp",
+        help="the policy network: mlp (flat observation) or graph (a shared encoder per "
+        "neighbour slot, masked attention/max/sum over the slots; ppc_marl.rl.graph_policy) "
+        "(default: %(default)s)",
+    )
     return p
