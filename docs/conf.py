@@ -54,7 +54,6 @@ templates_path = ["_templates"]
 exclude_patterns = [
     "_build",
     "_gen",  # pieces that pages include (made by ppc_docs)
-    "README.proposed.md",  # the proposed README, not a page of the site
     "auto_examples/*.ipynb",
     "auto_examples/*.py",
     "auto_examples/*.zip",

@@ -39,8 +39,6 @@ def test_every_code_block_of_the_pages_runs():
     # Python on a page is a doctest ({testcode}/{doctest}) or a gallery script; a plain
     # ```python block would never run, so it could rot
     for page in _pages():
-        if page.name == "README.proposed.md":
-            continue
         for lang, _ in _fences(page.read_text()):
             assert lang not in ("python", "py", "pycon", "ipython"), (
                 f"{page.relative_to(ROOT)}: a ```{lang} block is never run; make it a "
