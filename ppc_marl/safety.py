@@ -19,7 +19,10 @@ Per agent ``i`` at every control period:
    then stays near the safe law's reference, whatever the policy asks: the condition under
    which the safe law can take over (a fast team with one braking agent would tear a link).
 2. **Hand-over.** The safe law acts where no force is certified (the velocity error is
-   already outside the certified funnel) and where ``m_edge < edge_margin``, with
+   already outside the certified funnel), where the agent's pitch is within
+   ``attitude_margin`` of the Euler singularity (the env ends an episode there, and a
+   policy can turn the whole team into it without any relative error growing), and where
+   ``m_edge < edge_margin``, with
    ``m_edge,i`` the smallest normalized margin of i's edges (``1`` at zero error, ``0`` on
    a bound: ``min(1 + xi_p / C_col, 1 - xi_p / C_con, 1 - |xi_q|)``); it hands back once
    ``m_edge >= release * edge_margin`` (hysteresis: no chattering at the threshold).
@@ -44,6 +47,10 @@ __all__ = ["Shield", "ShieldedPolicy", "shield"]
 #: factor above it at which it hands back.
 EDGE_MARGIN = 0.45
 RELEASE = 1.5
+#: The pitch margin [rad] to the Euler singularity (|theta| = pi/2, where the env ends an
+#: episode) under which the safe law takes over: it turns no team rotation it is not asked
+#: to by the relative errors.
+ATTITUDE_MARGIN = 0.5
 #: The certified velocity funnel's share of the safe law's own ``rho_v``.
 VELOCITY_FUNNEL = 0.5
 
@@ -73,6 +80,9 @@ class Shield:
         scenario's stated one (the judge's guarantee map scales the disturbances).
     velocity_funnel : float
         The certified funnel's share (0, 1] of the safe law's own ``rho_v``.
+    attitude_margin : float
+        Pitch margin [rad] to the Euler singularity ``|theta| = pi/2`` under which the safe
+        law takes over (back above ``release`` times it); in (0, pi/2).
     name : str, optional
         The name in reports (default ``shield(<policy's name>)``).
     """
@@ -85,6 +95,7 @@ class Shield:
         release: float = RELEASE,
         disturbance_scale: float = 1.0,
         velocity_funnel: float = VELOCITY_FUNNEL,
+        attitude_margin: float = ATTITUDE_MARGIN,
         name: str | None = None,
     ):
         if isinstance(policy, Shield):
@@ -103,6 +114,7 @@ class Shield:
         if not self.disturbance_scale >= 0.0:
             raise ValueError(f"shield: disturbance_scale must be >= 0, got {disturbance_scale!r}")
         self.velocity_funnel = _check_margin("velocity_funnel", velocity_funnel, 1.0 + 1e-12)
+        self.attitude_margin = _check_margin("attitude_margin", attitude_margin, 0.5 * np.pi)
         self.name = name
 
     @property
@@ -193,8 +205,12 @@ class ShieldedPolicy:
         first = rows[:, self.layout.own["time"].start] == 0.0
         if self.handed_over.shape[0] != r:
             self.handed_over = np.zeros(r, dtype=bool)
-        keep = self.handed_over & ~first & (edge < c.release * c.edge_margin)
-        self.handed_over = (edge < c.edge_margin) | keep
+        # the pitch's distance to the Euler singularity, where the env ends the episode: a
+        # policy may turn the whole team there without any relative error growing
+        pitch = 0.5 * np.pi - np.abs(rows[:, self.layout.own["euler"].start + 1])
+        keep = self.handed_over & ~first
+        keep &= (edge < c.release * c.edge_margin) | (pitch < c.release * c.attitude_margin)
+        self.handed_over = (edge < c.edge_margin) | (pitch < c.attitude_margin) | keep
         if saved is not None:  # anti-windup: the integral advances only where it acts
             idle = ~self.handed_over & ~first
             self.safe.memory[idle, self._int] = saved[idle]

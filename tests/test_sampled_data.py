@@ -238,3 +238,18 @@ def test_check_prints_the_sampling_note(capsys):
     assert main(["check", "default", "--skip-env", "--episodes", "1"]) == 0
     out = capsys.readouterr().out
     assert "T_u = 45 ms" in out and "below it" in out
+
+
+def test_shield_keeps_the_team_off_the_euler_singularity():
+    # a policy turning the whole team in pitch grows no relative error, but the env ends
+    # the episode at the Euler singularity; the shield takes over near it
+    def spin(rows):
+        a = np.zeros((rows.shape[0], 6))
+        a[:, 4] = 0.2
+        return a
+
+    spin.batched = True
+    raw = ppc_marl.evaluate(spin, "default", 3, 99_900)
+    assert raw.summary["envelopes_held"] == 0.0 and raw.summary["singular"] > 0.5
+    rep = ppc_marl.evaluate(ppc_marl.shield(spin), "default", 3, 99_900)
+    assert rep.summary["singular"] == 0.0 and rep.summary["envelopes_held"] == 1.0
