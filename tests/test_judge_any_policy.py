@@ -25,6 +25,7 @@ from ppc_marl.cli import main as cli_main
 from ppc_marl.core.records import X_P
 from ppc_marl.environments.batch import FormationBatchEnv
 from ppc_marl.evaluation import COLUMNS, resolve_policy
+from ppc_marl.evaluation.policy_spec import ANALYTIC
 from ppc_marl.task.termination import reason_name
 
 SCN = ppc_marl.load_scenario("default")
@@ -501,7 +502,7 @@ def test_a_dict_policy_missing_an_agent_is_named():
 def test_unloadable_specs_are_refused_with_what_is_wrong(tmp_path):
     env = ppc_marl.parallel_env("default")
     cases = {
-        "no_such_policy": r"'no_such_policy': not one of \['ppc', 'gradient', 'zero', 'random'\]",
+        "no_such_policy": re.escape(f"'no_such_policy': not one of {list(ANALYTIC)}"),
         "no_such_module_xyz:make": r"cannot import 'no_such_module_xyz'",
         "ppc_marl.policies:nope": r"'ppc_marl.policies' has no attribute 'nope'",
         f"{tmp_path}/absent.py:make": r"no such file .*absent\.py",
@@ -657,7 +658,7 @@ def test_report_save_writes_what_it_says_and_the_violations_read_back(tmp_path):
     data = json.loads((tmp_path / "out" / "report.json").read_text())
     assert data["seeds"] == rep.seeds and data["worst_seeds"] == rep.worst()
     assert [{**v, "agents": tuple(v["agents"])} for v in data["violations"]] == rep.violations
-    assert data["summary"] == rep.summary
+    assert data["summary"] == pytest.approx(rep.summary, nan_ok=True)  # nan: no shield
     md = (tmp_path / "out" / "report.md").read_text()
     assert "| policy | episodes |" in md and f"| {rep.policy} | 3 |" in md
     listed = md.split("| seed | time [s] | kind |")[1].splitlines()[2:]
