@@ -151,14 +151,32 @@ class ControllerPolicy(_ObsPolicy):
 
     @property
     def memory(self) -> np.ndarray:
-        """The law's memory, one row per row of the last call ``(R, mem_width)`` (writable:
-        a shield holds a law's integral action while another policy acts)."""
+        """The law's memory, one row per row of the last call, ``(R, mem_width)``.
+
+        Writable: a shield holds a law's integral action while another policy acts.
+        """
         return self._mem
 
     def own_margins(self, rows: np.ndarray) -> np.ndarray:
-        """The normalized margin of the law's own envelope (PPC's: the velocity level) on
-        each row (R,), with the memory the last call on these rows left: call it right
-        after acting on the same rows. ``inf`` for a law without an envelope."""
+        """The normalized margin of the law's own envelope on each row.
+
+        PPC's is the velocity level; ``inf`` for a law without an envelope. It reads the
+        memory the last call on these rows left: call it right after acting on them.
+
+        Parameters
+        ----------
+        rows : (R, obs_size) array
+            The observations the policy last acted on.
+
+        Returns
+        -------
+        (R,) float array
+
+        Raises
+        ------
+        ValueError
+            When the policy has not acted on that many rows.
+        """
         rows = np.ascontiguousarray(rows, dtype=np.float64)
         if self._mem.shape[0] != rows.shape[0]:
             raise ValueError("own_margins: act on these rows first (the law's memory)")
