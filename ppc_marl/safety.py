@@ -1,7 +1,8 @@
-"""A shield for any policy: it keeps every agent's velocity inside the sampled-data law's
-funnel by clipping the policy's force to what one held period certifiably allows, and
-hands an agent over to that law (``ppc_sd``) when one of its edges nears its envelope's
-bound.
+"""A shield for any policy, run per agent from its local observation.
+
+It keeps every agent's velocity inside the sampled-data law's funnel by clipping the
+policy's force to what one held period certifiably allows, and hands an agent over to
+that law (``ppc_sd``) when one of its edges nears its envelope's bound.
 
 The contract is safe-control-gym's safety filter (``certify_action(state, action)`` and
 whether it changed anything), decentralized: each agent decides from its own local
@@ -63,8 +64,10 @@ def _check_margin(name: str, value, hi: float) -> float:
 
 
 class Shield:
-    """An unbound shield around ``policy``: the judge binds it to each scenario's env
-    (:meth:`bind`), so ``ppc_marl.evaluate(ppc_marl.shield(model), "default")`` works.
+    """An unbound shield around ``policy``.
+
+    The judge binds it to each scenario's env (:meth:`bind`), so
+    ``ppc_marl.evaluate(ppc_marl.shield(model), "default")`` works.
 
     Parameters
     ----------
@@ -119,13 +122,27 @@ class Shield:
 
     @property
     def spec(self) -> str | None:
-        """``"shield:<spec>"`` when the policy is a spec string (worker processes rebuild
-        it from that), else None."""
+        """``"shield:<spec>"`` when the policy is a spec string, else None.
+
+        Worker processes rebuild the shield from it.
+        """
         return f"shield:{self.policy}" if isinstance(self.policy, str) else None
 
     def bind(self, env, inner=None) -> ShieldedPolicy:
-        """The shield on ``env``'s scenario; ``inner`` is the policy's batched
-        ``act(rows) -> actions`` (default: the judge's resolution of ``policy``)."""
+        """The shield on ``env``'s scenario.
+
+        Parameters
+        ----------
+        env : ppc_marl environment
+            Any env of the scenario (layout, design constants, actuator limits).
+        inner : callable, optional
+            The policy's batched ``act(rows) -> actions`` (default: the judge's
+            resolution of ``policy``).
+
+        Returns
+        -------
+        ShieldedPolicy
+        """
         if inner is None:
             from .evaluation.policy_spec import resolve_policy
 
@@ -134,8 +151,10 @@ class Shield:
 
 
 class ShieldedPolicy:
-    """A :class:`Shield` bound to one env: ``predict(rows)`` (SB3 style, row ``r`` is agent
-    ``r % N``) and ``act(obs_dict)``.
+    """A :class:`Shield` bound to one env.
+
+    It offers ``predict(rows)`` (SB3 style, row ``r`` is agent ``r % N``) and
+    ``act(obs_dict)``.
 
     Attributes
     ----------
@@ -243,6 +262,7 @@ class ShieldedPolicy:
         return dict(zip(names, acts, strict=True))
 
     def __call__(self, observations: dict) -> dict:
+        """The same as :meth:`act`."""
         return self.act(observations)
 
 
