@@ -37,10 +37,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from .controllers import CONTROLLERS
 from .controllers import ppc_sd as _ppc_sd_module
 from .controllers.sampled_bound import certify_rows, plant_bounds
 from .core.records import OWN, SLOT, LocalView
-from .policies import ControllerPolicy
+from .policies import ControllerPolicy, policy_for
 
 __all__ = ["Shield", "ShieldedPolicy", "shield"]
 
@@ -136,18 +137,38 @@ class Shield:
         env : ppc_marl environment
             Any env of the scenario (layout, design constants, actuator limits).
         inner : callable, optional
-            The policy's batched ``act(rows) -> actions`` (default: the judge's
-            resolution of ``policy``).
+            The policy's batched ``act(rows) -> actions``. Default: the policy itself when
+            it is a registered controller's or ``"random"``'s name, has SB3-style
+            ``predict``, or is a callable marked ``batched``; the judge
+            (:func:`ppc_marl.evaluate`) resolves every other form (paths, specs, dict
+            policies) and passes it here.
 
         Returns
         -------
         ShieldedPolicy
+
+        Raises
+        ------
+        TypeError
+            A policy of another form without ``inner``.
         """
         if inner is None:
-            from .evaluation.policy_spec import resolve_policy
-
-            inner = resolve_policy(self.policy, env).act
+            inner = _batched_act(self.policy, env)
         return ShieldedPolicy(env, inner, self)
+
+
+def _batched_act(policy, env):
+    """The batched ``act(rows)`` of the policy forms :meth:`Shield.bind` takes itself."""
+    if isinstance(policy, str) and policy in (*CONTROLLERS, "random"):
+        policy = policy_for(policy, env)
+    if hasattr(policy, "predict"):
+        return lambda rows: policy.predict(rows, deterministic=True)[0]
+    if callable(policy) and getattr(policy, "batched", False):
+        return policy
+    raise TypeError(
+        f"Shield.bind: a {type(policy).__name__} policy needs its batched act(rows) as "
+        "inner=...; ppc_marl.evaluate(ppc_marl.shield(policy), ...) resolves any form"
+    )
 
 
 class ShieldedPolicy:
