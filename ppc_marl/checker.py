@@ -24,6 +24,31 @@ def check_scenario(
     method) for a continuous-time scenario (``dt <= 1e-4``, as the paper's), else sampled
     at the control period. Raises ``ValueError`` naming the episode and the envelope when
     PPC leaves an envelope or the state diverges; returns a one-line summary otherwise.
+
+    Parameters
+    ----------
+    target : str or Scenario
+        A scenario name, a ``.toml`` path or a scenario.
+    episodes : int
+        Episodes run (seeds ``seed, seed + 1, ...``), at least 1; a scenario with an
+        explicit formation runs one.
+    seed : int
+        Seed of the first episode.
+    duration : float, optional
+        Seconds simulated (rounded to whole control periods, at least one); default the
+        scenario's ``duration``.
+
+    Returns
+    -------
+    str
+        A one-line summary: team size, episodes, the method and the smallest normalized
+        margins of the distance, orientation and velocity envelopes.
+
+    Raises
+    ------
+    ValueError
+        If ``episodes`` is not an integer >= 1, the scenario is invalid, the state
+        diverges, or PPC leaves an envelope (naming the episode and the edge or agent).
     """
     scn = load_scenario(target) if not isinstance(target, Scenario) else target
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:

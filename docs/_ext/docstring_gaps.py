@@ -3,7 +3,8 @@
 For every name in the ``__all__`` of ``ppc_marl`` and of every public submodule (those
 of the API reference, ``ppc_docs.public_modules``), and every public method of a class
 among them: no docstring, or no ``Parameters`` / ``Returns`` section where numpydoc's
-validator asks for one (PR01, RT01), or no ``Raises`` section where the body raises.
+validator asks for one (PR01, RT01), or no ``Raises`` section where the body raises (a
+class's: its constructor's).
 Prints one line per module; exit status 0 (a report, not a gate).
 """
 
@@ -62,14 +63,27 @@ def _missing(result: dict, obj) -> list[str]:
         missing.append("Parameters" if "Parameters" not in doc else "Parameters (some)")
     if "RT01" in codes:
         missing.append("Returns")
+    if _raises(obj) and "Raises" not in doc:
+        missing.append("Raises")
+    return missing
+
+
+def _raises(obj) -> bool:
+    """Whether the body raises: a function's own, a class's constructor's.
+
+    A class's docstring documents its constructor (``__init__``, ``__new__`` or a
+    dataclass's ``__post_init__``), so only those count there; each method's raises
+    belong in that method's docstring.
+    """
+    if inspect.isclass(obj):
+        parts = [vars(obj).get(k) for k in ("__new__", "__init__", "__post_init__")]
+        return any(_raises(f) for f in parts if inspect.isfunction(f))
     try:
         source = inspect.getsource(obj)
     except (OSError, TypeError):
-        source = ""
+        return False
     body = source.split('"""', 2)[-1] if source.count('"""') >= 2 else source
-    if re.search(r"^\s+raise \w", body, re.M) and "Raises" not in doc:
-        missing.append("Raises")
-    return missing
+    return bool(re.search(r"^\s+raise \w", body, re.M))
 
 
 def main() -> int:

@@ -1,6 +1,8 @@
-"""Scenarios: validated descriptions of a formation task (:mod:`.model`), TOML files and
-names (:mod:`.loading`), the sensing tree (:mod:`.graph`) and the packer to compiled
-records (:mod:`.packing`)."""
+"""Scenarios: validated descriptions of a formation task and where they come from.
+
+The description (:mod:`.model`), TOML files and names (:mod:`.loading`), the sensing
+tree (:mod:`.graph`) and the packer to compiled records (:mod:`.packing`).
+"""
 
 from .graph import Graph, check_tree, incidence_matrix, sensing_edges
 from .loading import apply_overrides, load_scenario, random_tree_scenario, scenario_names

@@ -120,8 +120,25 @@ class TeamDistribution:
 
     @classmethod
     def from_spec(cls, spec: dict) -> TeamDistribution:
-        """From a config mapping (``baselines/configs``' ``teams`` key): the parameters
-        above by name; unknown keys raise."""
+        """From a config mapping (``baselines/configs``' ``teams`` key).
+
+        Parameters
+        ----------
+        spec : dict
+            The class's parameters by name (lists are taken as tuples).
+
+        Returns
+        -------
+        TeamDistribution
+            ``TeamDistribution(**spec)``.
+
+        Raises
+        ------
+        ValueError
+            If ``spec`` has a key that is not a parameter (and as the class raises).
+        TypeError
+            As the class raises.
+        """
         known = {"scenarios", "n_agents", "max_degree", "base", "n_slots"}
         bad = sorted(set(spec) - known)
         if bad:
@@ -139,7 +156,19 @@ class TeamDistribution:
         return not self.scenarios
 
     def copy_sizes(self, n_copies: int) -> list[int]:
-        """Team size of each of ``n_copies`` copies (fixed for the env's life)."""
+        """Team size of each of ``n_copies`` copies (fixed for the env's life).
+
+        Parameters
+        ----------
+        n_copies : int
+            Number of copies B.
+
+        Returns
+        -------
+        list of int
+            The list form: the size of copy ``b``'s scenario ``scenarios[b % K]``; the
+            per-episode form: ``lo, lo + 1, ..., hi, lo, ...``.
+        """
         if self.scenarios:
             k = len(self.scenarios)
             return [self.scenarios[b % k].n_agents for b in range(n_copies)]
@@ -147,18 +176,55 @@ class TeamDistribution:
         return [lo + b % (hi - lo + 1) for b in range(n_copies)]
 
     def copy_scenario(self, b: int) -> Scenario:
-        """The list form: copy ``b``'s scenario."""
+        """The list form: copy ``b``'s scenario.
+
+        Parameters
+        ----------
+        b : int
+            Copy index.
+
+        Returns
+        -------
+        Scenario
+            ``scenarios[b % len(scenarios)]``.
+
+        Raises
+        ------
+        ValueError
+            If the distribution draws its trees per episode.
+        """
         if not self.scenarios:
             raise ValueError("copy_scenario: trees are drawn per episode (use episode_team)")
         return self.scenarios[b % len(self.scenarios)]
 
     def episode_team(self, n_agents: int, seed: int, episode: int) -> Scenario:
-        """The per-episode form: the team of episode ``episode`` (0, 1, ...) of a copy of
-        ``n_agents`` agents whose stream was seeded ``seed``.
+        """The per-episode form: the team of one episode of one copy.
 
-        The tree's ``max_degree`` (uniform in the range, capped at ``n_agents - 1``) and
-        tree seed come from ``SeedSequence([TREE_SALT, seed, episode])``: the same team
-        for the same arguments in every process, drawn apart from the formation's stream.
+        The team of episode ``episode`` (0, 1, ...) of a copy of ``n_agents`` agents
+        whose stream was seeded ``seed``. The tree's ``max_degree`` (uniform in the range,
+        capped at ``n_agents - 1``) and tree seed come from ``SeedSequence([TREE_SALT,
+        seed, episode])``: the same team for the same arguments in every process, drawn
+        apart from the formation's stream.
+
+        Parameters
+        ----------
+        n_agents : int
+            The copy's team size, in the ``n_agents`` range.
+        seed : int
+            The seed of the copy's stream.
+        episode : int
+            The episode's index in that stream, from 0.
+
+        Returns
+        -------
+        Scenario
+            A :func:`~ppc_marl.scenario.loading.random_tree_scenario` on ``base``, named
+            ``tree_nN_dD_sS`` (kept built for later calls).
+
+        Raises
+        ------
+        ValueError
+            If the distribution is a list of scenarios, or ``n_agents`` is out of range.
         """
         if not self.per_episode:
             raise ValueError("episode_team: this distribution is a list of scenarios")

@@ -23,7 +23,15 @@ def sensing_edges(positions: np.ndarray, sensing_range: np.ndarray) -> list[tupl
     Parameters
     ----------
     positions : (N, 3) array [m]
+        Agent positions ``p_i``.
     sensing_range : (N,) array [m]
+        Each agent's sensing range ``s_i``.
+
+    Returns
+    -------
+    list of (int, int)
+        The edges ``(i, j)`` with ``i < j``, sorted by ``i`` then ``j``; empty when no
+        pair senses each other.
     """
     from scipy.spatial import cKDTree  # imported on use: only explicit formations need it
 
@@ -64,6 +72,28 @@ def check_tree(n: int, edges) -> None:
 
     The message names the offending edge, the cycle (agents in order) or the agents
     that are not connected to agent 0.
+
+    Parameters
+    ----------
+    n : int
+        Number of agents.
+    edges : (M, 2) int array_like
+        Edge ``k`` is ``(edges[k, 0], edges[k, 1])``; any shape that reshapes to (M, 2).
+
+    Raises
+    ------
+    ValueError
+        If an edge names an agent outside ``0..n-1``, is a self-loop or repeats another
+        edge, or the graph is not connected, or it has a cycle (not ``n - 1`` edges).
+
+    Examples
+    --------
+    >>> from ppc_marl.scenario.graph import check_tree
+    >>> check_tree(3, [(0, 1), (1, 2)])
+    >>> check_tree(3, [(0, 1), (1, 2), (2, 0)])
+    Traceback (most recent call last):
+    ...
+    ValueError: the graph is not a tree: it has the cycle agent_1-agent_0-agent_2-agent_1 ...
     """
     e = np.asarray(edges, dtype=int).reshape(-1, 2)
     for k, (a, b) in enumerate(e):
@@ -103,7 +133,28 @@ def check_tree(n: int, edges) -> None:
 
 
 def incidence_matrix(n: int, edges) -> np.ndarray:
-    """Incidence matrix ``D`` (N x M): +1 at each edge's tail, -1 at its head."""
+    """Incidence matrix ``D`` (N x M): +1 at each edge's tail, -1 at its head.
+
+    Parameters
+    ----------
+    n : int
+        Number of agents N.
+    edges : (M, 2) int array_like
+        Edge ``k`` is ``(tail l_k, head m_k)``.
+
+    Returns
+    -------
+    (N, M) float array
+        ``D[l_k, k] = +1``, ``D[m_k, k] = -1``, zero elsewhere.
+
+    Examples
+    --------
+    >>> from ppc_marl.scenario.graph import incidence_matrix
+    >>> incidence_matrix(3, [(0, 1), (1, 2)])
+    array([[ 1.,  0.],
+           [-1.,  1.],
+           [ 0., -1.]])
+    """
     e = np.asarray(edges, dtype=int).reshape(-1, 2)
     d = np.zeros((n, len(e)))
     d[e[:, 0], np.arange(len(e))] = 1.0

@@ -34,7 +34,14 @@ def _envs_dir():
 
 
 def scenario_names() -> list[str]:
-    """Names of the scenario files shipped in ``envs/``."""
+    """Names of the scenario files shipped in ``envs/``.
+
+    Returns
+    -------
+    list of str
+        The file names without ``.toml``, sorted; each is a valid ``name_or_path`` of
+        :func:`load_scenario`.
+    """
     return sorted(p.name[:-5] for p in _envs_dir().iterdir() if p.name.endswith(".toml"))
 
 
@@ -133,7 +140,31 @@ def _load_flat(ref, base_dir: Path | None = None, chain: tuple = ()) -> tuple[di
 
 
 def apply_overrides(base: Scenario | dict, overrides: dict) -> Scenario:
-    """Build a Scenario from ``base`` (a Scenario's own inputs, or a flat dict) + overrides."""
+    """Build a Scenario from ``base`` (a Scenario's own inputs, or a flat dict) + overrides.
+
+    Derived values are derived again: an override of ``positions`` drops the base's
+    ``distance_range``, one of ``edges`` drops its ``topology``, and the other way round.
+
+    Parameters
+    ----------
+    base : Scenario or dict
+        A scenario (its :attr:`~ppc_marl.scenario.model.Scenario.spec` is used) or flat
+        field names and values.
+    overrides : dict
+        Flat field names and their new values.
+
+    Returns
+    -------
+    Scenario
+        The validated scenario.
+
+    Raises
+    ------
+    TypeError
+        If ``overrides`` names a field that does not exist.
+    ValueError
+        If the resulting scenario is invalid (raised by :class:`Scenario`).
+    """
     unknown = sorted(set(overrides) - set(FIELD_SECTION) - {"source"})
     if unknown:
         raise TypeError(
@@ -169,6 +200,24 @@ def load_scenario(name_or_path: str | Path = "default", **overrides) -> Scenario
     Scenario
         Validated; every rejection names the file, the field, agent or edge and the
         allowed range.
+
+    Raises
+    ------
+    ValueError
+        If the name is not a shipped scenario, the file is not UTF-8 or not valid TOML,
+        has an unknown section or key, lacks ``n_agents``, its ``extends`` make a cycle,
+        or the scenario is invalid.
+    FileNotFoundError
+        If a path does not exist.
+    TypeError
+        If ``name_or_path`` is neither a str nor a Path, or an override is unknown.
+
+    Examples
+    --------
+    >>> from ppc_marl.scenario.loading import load_scenario
+    >>> scn = load_scenario("default", n_agents=6)
+    >>> scn.n_agents, scn.n_edges
+    (6, 5)
     """
     flat, source = _load_flat(name_or_path)
     flat.setdefault("name", Path(str(name_or_path)).stem)
@@ -187,6 +236,29 @@ def random_tree_scenario(
     The tree is a random recursive tree (``max_degree`` 3 by default) drawn from
     ``seed``; every other parameter comes from ``base`` (a name or a Scenario) and
     ``overrides``.
+
+    Parameters
+    ----------
+    n_agents : int
+        Number of agents N.
+    seed : int
+        ``tree_seed`` of the random tree.
+    base : str or Scenario
+        The scenario the other fields come from; it must sample its formation.
+    **overrides
+        Further flat field names (they win over the tree's fields).
+
+    Returns
+    -------
+    Scenario
+        Named ``random_tree_nN_sSEED`` unless ``overrides`` names it.
+
+    Raises
+    ------
+    ValueError
+        If ``base`` has explicit ``positions``, or the scenario is invalid.
+    TypeError
+        If an override is unknown.
     """
     scn = load_scenario(base) if not isinstance(base, Scenario) else base
     if scn.positions is not None:

@@ -190,10 +190,16 @@ def _check_positive(name: str, arr: np.ndarray, what: str) -> None:
 class InitialState:
     """One initial state of the team (float64, agent-major).
 
-    Attributes
+    Parameters
     ----------
-    p : (N, 3) positions [m]; q : (N, 3) ZYX Euler angles [rad];
-    v : (N, 3) inertial linear velocities [m/s]; omega : (N, 3) body rates [rad/s].
+    p : (N, 3) array [m]
+        Positions.
+    q : (N, 3) array [rad]
+        ZYX Euler angles ``(phi, theta, psi)``.
+    v : (N, 3) array [m/s]
+        Inertial linear velocities.
+    omega : (N, 3) array [rad/s]
+        Body angular rates.
     """
 
     p: np.ndarray
@@ -207,7 +213,95 @@ class Scenario:
     """A validated formation scenario (see the module docstring for the TOML layout).
 
     Derived quantities are properties: :attr:`graph`, :attr:`d_col`, :attr:`d_con`,
-    :attr:`c_col`, :attr:`c_con`, :attr:`substeps`, :attr:`n_steps`.
+    :attr:`c_col`, :attr:`c_con`, :attr:`substeps`, :attr:`n_steps`. Per-agent fields
+    take a scalar (broadcast) or one value per agent (N,), per-edge fields one per edge
+    (M,); after construction they are read-only float arrays of that length.
+
+    Parameters
+    ----------
+    n_agents : int
+        Number of agents N, at least 2.
+    name, description : str
+        Label and free text (not validated).
+    radius, sensing_range : float or (N,) array_like [m]
+        Agent radius ``r_i`` and sensing range ``s_i``, each > 0.
+    positions : (N, 3) array_like or None [m]
+        Explicit initial positions; None samples the formation per episode from
+        ``distance_range`` (exactly one of the two is given).
+    attitudes, velocities, angular_velocities : float or (N, 3) array_like
+        Explicit initial ZYX Euler angles [rad], inertial velocities [m/s] and body
+        rates [rad/s].
+    distance_range : float or (lo, hi) or None [m]
+        Edge lengths of a sampled formation, inside ``(d_col, d_con)`` of every edge and
+        with ``e_p(0)`` inside ``(-C_col, C_con)``.
+    attitude_range, attitude_spread : float [rad]
+        Sampled formation: largest ``|theta|`` of an agent (< pi/2 -
+        ``singularity_margin``) and largest ``|e_q(0)|`` of an edge (< ``rho_q0``).
+    speed_range, angular_speed_range : float [m/s], [rad/s]
+        Sampled formation: largest initial speed and body rate.
+    clearance : float [m]
+        Sampled formation: least gap between any two agents beyond ``r_i + r_j``.
+    edges : (M, 2) int array_like or None
+        Explicit tree (tail, head; 0-based); exclusive with ``topology``.
+    topology : {"sensing", "chain", "star", "random"} or None
+        A generated tree; None (without ``edges``) means ``"sensing"``, which needs
+        explicit ``positions``.
+    tree_seed, max_degree : int
+        Seed (>= 0) and largest degree (>= 2) of the ``"random"`` topology.
+    d_des : float or (M,) array_like [m]
+        Desired edge lengths, inside ``(d_col, d_con)``.
+    q_des : float or (M, 3) array_like [rad]
+        Desired relative attitudes ``q_l - q_m``.
+    rho_p_inf, l_p : float or (M,) array_like
+        Distance envelope's floor [m^2] and decay rate [1/s] (``eq:rho_p``).
+    rho_q0, rho_q_inf, l_q : float or (M,) array_like
+        Orientation envelope's start (<= pi) and floor (< ``rho_q0``) [rad] and decay
+        rate [1/s] (``eq:rho_q``).
+    C_col, C_con : float or (M,) array_like or None [m^2]
+        Collision and connectivity constants (``eq:C_k``); None takes the geometric
+        values ``d_des^2 - d_col^2`` and ``d_con^2 - d_des^2``, a given value may not
+        exceed them.
+    gamma, rho_v_inf, rho_omega_inf, l_v : float or (N,) array_like
+        PPC's velocity level per agent: the gain, the velocity envelopes' floors [m/s],
+        [rad/s] (``rho_omega_inf`` None: ``rho_v_inf``) and decay rate [1/s].
+    rho_v0_gain, rho_v0_offset : float
+        ``rho_v(0) = gain |e_v(0)| + offset``; gain >= 1, offset > 0.
+    mass, inertia : float or (lo, hi) [kg], [kg m^2]
+        Ranges the plant is drawn from per episode, lo > 0.
+    gravity : float [m/s^2]
+        Gravitational acceleration, >= 0.
+    sinusoid_amplitude, sinusoid_frequency, sinusoid_a1, sinusoid_a2 : float or (lo, hi)
+        Ranges of ``A``, ``omega_c`` [rad/s], ``a1`` and ``a2`` of the state-dependent
+        sinusoid ``A sin(omega_c t) (a1 x - a2 x_dot)``.
+    gust_sigma : float or (lo, hi)
+        Range of the gust's standard deviation (an Ornstein-Uhlenbeck process).
+    gust_tau, gust_clip : float
+        The gust's time constant [s] (> 0) and clip (> 0 when ``gust_sigma`` is).
+    bias : float or (lo, hi)
+        Range of the constant bias per component (symmetric draw).
+    dt, control_period, duration : float [s]
+        Physics step, control period (a whole multiple of ``dt``) and episode length
+        (at least one control period).
+    singularity_margin : float [rad]
+        In (0, pi/2): pitches stay below ``pi/2 - singularity_margin`` (Assumption 1).
+    force_max, torque_max : float [N], [N m]
+        Actuator limits per component, > 0 (``inf``: unbounded).
+    source : str
+        Where the scenario came from (a file label); not compared.
+
+    Raises
+    ------
+    ValueError
+        If a field is out of its range or of the wrong shape, the graph is not a tree,
+        or the initial state (explicit, or one draw of the sampler) violates a t = 0
+        condition; the message names the field, agent or edge and the allowed range.
+
+    Examples
+    --------
+    >>> from ppc_marl.scenario.model import Scenario
+    >>> scn = Scenario(n_agents=3, topology="chain", distance_range=(1.8, 2.2))
+    >>> scn.edges.tolist(), scn.n_steps
+    ([[0, 1], [1, 2]], 1000)
     """
 
     n_agents: int
@@ -588,13 +682,33 @@ class Scenario:
         return dict(self._spec)
 
     def replace(self, **overrides) -> Scenario:
-        """A validated copy with ``overrides`` (flat field names; unknown names raise)."""
+        """A validated copy with ``overrides`` (flat field names; unknown names raise).
+
+        Parameters
+        ----------
+        **overrides
+            Flat field names and their new values (see :class:`Scenario`); a new
+            ``positions`` drops ``distance_range`` and a new ``edges`` drops
+            ``topology`` (and the other way round).
+
+        Returns
+        -------
+        Scenario
+            A new scenario built from this one's inputs (:attr:`spec`) and ``overrides``.
+        """
         from .loading import apply_overrides
 
         return apply_overrides(self, overrides)
 
     def to_dict(self) -> dict:
-        """Plain-Python dict of every field (arrays as lists), nested by TOML section."""
+        """Plain-Python dict of every field (arrays as lists), nested by TOML section.
+
+        Returns
+        -------
+        dict
+            Top-level fields at the top, the others under their section's name (the
+            keys of :data:`SECTIONS`); fields that are None are left out.
+        """
         out: dict[str, Any] = {}
         for sec, names in SECTIONS.items():
             tgt = out if sec == "" else out.setdefault(sec, {})
@@ -641,13 +755,38 @@ class Scenario:
         ``|e_q(0)|`` below ``attitude_spread < rho_q0`` and every pitch within
         ``attitude_range`` (< pi/2 - singularity_margin). The tree is grown from agent_0
         outward; edge directions are random around the parent edge's direction.
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator
+            The episode's generator; not used when the state is explicit.
+
+        Returns
+        -------
+        InitialState
+            Arrays of shape (N, 3).
         """
         if self.positions is not None:
             return self.explicit_initial_state()
         return _sample_formation(self, rng)
 
     def check_initial_state(self, init: InitialState) -> None:
-        """Raise ``ValueError`` if ``init`` violates a t=0 condition of the paper."""
+        """Raise ``ValueError`` if ``init`` violates a t=0 condition of the paper.
+
+        Parameters
+        ----------
+        init : InitialState
+            The state to check, arrays of shape (N, 3).
+
+        Raises
+        ------
+        ValueError
+            If an array has the wrong shape, a non-finite value or a component beyond
+            ``INITIAL_BOUNDS``; a pitch reaches ``pi/2 - singularity_margin``
+            (Assumption 1); an edge's distance is outside ``(d_col, d_con)``
+            (``eq:at t=0``) or its ``e_p(0)`` outside ``(-C_col, C_con)``
+            (``eq:ppc_time_0``); or ``max |e_q(0)| >= rho_q0`` (``eq:rho_q_0``).
+        """
         n = self.n_agents
         for name, arr in (("p", init.p), ("q", init.q), ("v", init.v), ("omega", init.omega)):
             a = np.asarray(arr)

@@ -1,6 +1,8 @@
-"""The one packer: a validated :class:`~ppc_marl.scenario.model.Scenario` to the records
-of :mod:`ppc_marl.core.records` that the compiled kernels read, and fresh per-copy
-records for a batch. Nothing else builds these records from a scenario.
+"""The one packer: a scenario to the records that the compiled kernels read.
+
+A validated :class:`~ppc_marl.scenario.model.Scenario` becomes the records of
+:mod:`ppc_marl.core.records`, and fresh per-copy records for a batch. Nothing else
+builds these records from a scenario.
 """
 
 from __future__ import annotations
@@ -42,13 +44,28 @@ __all__ = [
 
 
 def _c(a, dtype=float) -> np.ndarray:
-    """A writable C-contiguous copy (scenario arrays are read-only; a read-only array is
-    another type to numba, and every kernel would be compiled twice)."""
+    """A writable C-contiguous copy of ``a``.
+
+    Scenario arrays are read-only; a read-only array is another type to numba, and every
+    kernel would be compiled twice.
+    """
     return np.array(a, dtype=dtype, order="C", copy=True)
 
 
 def pack_topology(scn) -> Topology:
-    """The scenario's tree (``Graph.csr``) as a :class:`Topology`."""
+    """The scenario's tree (``Graph.csr``) as a :class:`Topology`.
+
+    Parameters
+    ----------
+    scn : Scenario
+        A validated scenario.
+
+    Returns
+    -------
+    Topology
+        ``ends`` (M, 2), ``ptr`` (N + 1,) and ``inc`` (2M, 3) as int64, and the largest
+        degree (at least 1).
+    """
     g = scn.graph
     ptr, nbr, edge, sign = g.csr
     inc = np.stack([nbr, edge, np.rint(sign)], axis=1)
@@ -58,7 +75,20 @@ def pack_topology(scn) -> Topology:
 
 
 def pack_design(scn) -> np.ndarray:
-    """Per-edge design values, (M, DESIGN.width) (the envelope floor computed here)."""
+    """Per-edge design values, (M, DESIGN.width) (the envelope floor computed here).
+
+    Parameters
+    ----------
+    scn : Scenario
+        A validated scenario.
+
+    Returns
+    -------
+    (M, DESIGN.width) float array
+        Per edge, the columns of ``DESIGN``: ``d_des^2``, ``C_col``, ``C_con``, the
+        distance envelope's floor, ``l_p``, ``rho_q0``, ``rho_q_inf``, ``l_q``, ``q_des``
+        (3), ``rho_p_inf``, ``d_col^2`` and ``d_con^2``.
+    """
     d = np.zeros((scn.n_edges, DESIGN.width))
     for name, value in (
         ("d2", scn.d_des**2),
@@ -79,12 +109,36 @@ def pack_design(scn) -> np.ndarray:
 
 
 def actuator_limits(scn) -> np.ndarray:
-    """``(force_max x 3, torque_max x 3)`` [N, N m], ``inf`` where unbounded."""
+    """``(force_max x 3, torque_max x 3)`` [N, N m], ``inf`` where unbounded.
+
+    Parameters
+    ----------
+    scn : Scenario
+        A validated scenario.
+
+    Returns
+    -------
+    (6,) float array
+        The limit per component of ``u = (f, tau)``.
+    """
     return np.array([scn.force_max] * 3 + [scn.torque_max] * 3, dtype=float)
 
 
 def pack_physics(scn) -> Physics:
-    """Integration and actuator settings."""
+    """Integration and actuator settings.
+
+    Parameters
+    ----------
+    scn : Scenario
+        A validated scenario.
+
+    Returns
+    -------
+    Physics
+        ``dt`` [s], substeps per control period, gravity [m/s^2], the gust's decay per
+        period (``exp(-T / gust_tau)``; -1 without gusts), its clip, ``theta_max = pi/2 -
+        singularity_margin`` [rad] and the actuator limits (:func:`actuator_limits`).
+    """
     gust_on = scn.gust_sigma[1] > 0
     decay = math.exp(-scn.control_period / scn.gust_tau) if gust_on else -1.0
     return Physics(
@@ -99,7 +153,19 @@ def pack_physics(scn) -> Physics:
 
 
 def pack_sampling(scn) -> SamplingSpec:
-    """How episodes are drawn (formation ranges, parameter ranges, initial gust)."""
+    """How episodes are drawn (formation ranges, parameter ranges, initial gust).
+
+    Parameters
+    ----------
+    scn : Scenario
+        A validated scenario.
+
+    Returns
+    -------
+    SamplingSpec
+        The explicit initial state (N, 12) when the scenario gives one, else the
+        formation's sampling ranges; the plant's parameter ranges and the gust settings.
+    """
     init = np.zeros((scn.n_agents, INIT.width))
     if not scn.is_sampled:
         st = scn.explicit_initial_state()
@@ -150,12 +216,37 @@ def pack_sampling(scn) -> SamplingSpec:
 
 
 def pack_setup(scn) -> Setup:
-    """The shared records of a scenario."""
+    """The shared records of a scenario.
+
+    Parameters
+    ----------
+    scn : Scenario
+        A validated scenario.
+
+    Returns
+    -------
+    Setup
+        :func:`pack_topology`, :func:`pack_design` and :func:`pack_physics` of ``scn``.
+    """
     return Setup(pack_topology(scn), pack_design(scn), pack_physics(scn))
 
 
 def new_batch(scn, n_copies: int) -> Batch:
-    """Zeroed per-copy records for ``n_copies`` copies (every copy needs an episode start)."""
+    """Zeroed per-copy records for ``n_copies`` copies (every copy needs an episode start).
+
+    Parameters
+    ----------
+    scn : Scenario
+        A validated scenario.
+    n_copies : int
+        Number of copies B.
+
+    Returns
+    -------
+    Batch
+        Unit masses and inertias, identity attitudes, zero states and gusts; the edge
+        monitor's minima at ``inf`` and maxima at ``-inf``.
+    """
     b, n, m = int(n_copies), scn.n_agents, scn.n_edges
     plant = np.zeros((b, n, PLANT.width))
     plant[..., PLANT.slice("mass")] = 1.0

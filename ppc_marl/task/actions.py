@@ -24,7 +24,17 @@ B_LOW, B_HIGH, B_SCALE, B_LIMIT = range(len(BOX_ROWS))
 
 
 class ActionBox(NamedTuple):
-    """Python view of an action box's rows (each (6,))."""
+    """Python view of an action box's rows (each (6,)).
+
+    Parameters
+    ----------
+    low, high : (6,) float array
+        Bounds of the normalized action: -1 and 1, or -inf and inf without a limit.
+    scale : (6,) float array [N, N m]
+        Force or torque per unit of action: the limit, or 1 without one.
+    limit : (6,) float array
+        1 where a finite actuator limit exists, else 0.
+    """
 
     low: np.ndarray
     high: np.ndarray
@@ -33,8 +43,26 @@ class ActionBox(NamedTuple):
 
 
 def action_box(u_max: np.ndarray) -> np.ndarray:
-    """The action box (4, 6) for actuator limits ``u_max`` (6,) [N, N m] (``inf``:
-    unbounded); ``ActionBox(*box)`` names its rows."""
+    """The action box (4, 6) for actuator limits ``u_max``; ``ActionBox(*box)`` names its rows.
+
+    Parameters
+    ----------
+    u_max : (6,) float array [N, N m]
+        Limit per component of ``u = (f, tau)``; ``inf``: unbounded.
+
+    Returns
+    -------
+    (4, 6) float array
+        Rows ``BOX_ROWS``: low, high, scale and limit (see :class:`ActionBox`).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from ppc_marl.task.actions import ActionBox, action_box
+    >>> box = ActionBox(*action_box(np.array([2.0] * 3 + [np.inf] * 3)))
+    >>> box.high.tolist(), box.scale.tolist()
+    ([1.0, 1.0, 1.0, inf, inf, inf], [2.0, 2.0, 2.0, 1.0, 1.0, 1.0])
+    """
     finite = np.isfinite(u_max)
     return np.stack(
         [

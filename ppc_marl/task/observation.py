@@ -157,7 +157,27 @@ class ObservationLayout:
         return {name: slice(_OWN[name], _OWN[name] + w) for name, w in fields}
 
     def slot(self, k: int, name: str) -> slice:
-        """Slice of field ``name`` in neighbour slot ``k``."""
+        """Slice of field ``name`` in neighbour slot ``k``.
+
+        Parameters
+        ----------
+        k : int
+            Slot index, ``0 <= k < n_slots``.
+        name : str
+            A field of ``SLOT_FIELDS`` (``mask``, ``rel_p``, ``e_q``, ...).
+
+        Returns
+        -------
+        slice
+            Its entries in the flat observation vector.
+
+        Raises
+        ------
+        IndexError
+            If ``k`` is out of range.
+        KeyError
+            If ``name`` is not a slot field.
+        """
         if not 0 <= k < self.n_slots:
             raise IndexError(f"slot {k} out of range [0, {self.n_slots - 1}]")
         widths = dict(SLOT_FIELDS)
@@ -170,6 +190,22 @@ class ObservationLayout:
         """Named views of an observation ``(..., size)``; slot fields get a slot axis.
 
         Own fields have shape ``(..., width)``; slot fields ``(..., n_slots, width)``.
+
+        Parameters
+        ----------
+        obs : (..., size) array_like
+            One or more observations of this layout.
+
+        Returns
+        -------
+        dict of str to array
+            Views (not copies) of ``obs`` by field name: the own fields, then the slot
+            fields.
+
+        Raises
+        ------
+        ValueError
+            If the last axis of ``obs`` is not :attr:`size` long.
         """
         obs = np.asarray(obs)
         if obs.shape[-1] != self.size:
@@ -181,7 +217,13 @@ class ObservationLayout:
         return out
 
     def names(self) -> list[str]:
-        """A name for every entry, e.g. ``v[0]``, ``slot1.xi_q[2]``."""
+        """A name for every entry, e.g. ``v[0]``, ``slot1.xi_q[2]``.
+
+        Returns
+        -------
+        list of str
+            :attr:`size` names, in the vector's order.
+        """
         out = []
         for name, sl in self.own.items():
             out += [f"{name}[{c}]" for c in range(sl.stop - sl.start)]

@@ -92,6 +92,25 @@ def _validate(self) -> None:
 
 
 def _from_dict(cls, d: dict | None):
+    """Weights from a mapping of term names to weights; absent terms keep their default.
+
+    Parameters
+    ----------
+    d : dict or None
+        ``{term: weight}``; None or empty: every default.
+
+    Returns
+    -------
+    RewardWeights
+        The validated weights.
+
+    Raises
+    ------
+    TypeError
+        If ``d`` names a term that does not exist.
+    ValueError
+        If a weight is not a finite number >= 0.
+    """
     d = dict(d or {})
     unknown = sorted(set(d) - set(TERM_NAMES))
     if unknown:
@@ -105,8 +124,33 @@ def _from_dict(cls, d: dict | None):
 
 
 def _as_array(self) -> np.ndarray:
+    """The weights as one array, in the order of ``TERM_NAMES``.
+
+    Returns
+    -------
+    (N_TERMS,) float array
+        The compiled scorer's weights.
+    """
     return np.array([getattr(self, k) for k in TERM_NAMES], dtype=float)
 
+
+_WEIGHTS_DOC = (
+    """Weights of the reward terms (see :mod:`ppc_marl.task.reward`); >= 0.
+
+    Parameters
+    ----------
+"""
+    + "".join(
+        f"    {name} : float\n        Weight of the ``{name}`` term (default {w:g}).\n"
+        for name, w in TERMS
+    )
+    + """
+    Raises
+    ------
+    ValueError
+        If a weight is not a finite number >= 0 (a bool is not a number here).
+    """
+)
 
 #: Weights of the reward terms (fields and defaults from ``TERMS``; all must be >= 0).
 RewardWeights = dataclasses.make_dataclass(
@@ -117,7 +161,7 @@ RewardWeights = dataclasses.make_dataclass(
         "__post_init__": _validate,
         "from_dict": classmethod(_from_dict),
         "as_array": _as_array,
-        "__doc__": "Weights of the reward terms (see :mod:`ppc_marl.task.reward`); >= 0.",
+        "__doc__": _WEIGHTS_DOC,
         "__module__": __name__,
     },
 )
@@ -180,5 +224,21 @@ def score(
 
 
 def terms_from_info(info: dict) -> dict:
-    """The reward terms of an env info (its ``reward_<term>`` entries) as ``{term: value}``."""
+    """The reward terms of an env info (its ``reward_<term>`` entries) as ``{term: value}``.
+
+    Parameters
+    ----------
+    info : dict
+        One agent's info of a step (it has a ``reward_<term>`` entry per term).
+
+    Returns
+    -------
+    dict of str to float
+        The value of every term of ``TERM_NAMES``, by name.
+
+    Raises
+    ------
+    KeyError
+        If ``info`` lacks a term's entry.
+    """
     return {name: info[f"reward_{name}"] for name in TERM_NAMES}

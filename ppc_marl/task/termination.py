@@ -41,17 +41,66 @@ R_NONE, R_DIVERGED, R_COLLISION, R_CONNECTIVITY, R_SINGULARITY, R_ENVELOPE = ran
 
 
 def reason_name(code: int) -> str | None:
-    """The reason of a termination code (an info's ``termination_code``); None for 0."""
+    """The reason of a termination code (an info's ``termination_code``); None for 0.
+
+    Parameters
+    ----------
+    code : int
+        A code of the module's table, 0 to 5.
+
+    Returns
+    -------
+    str or None
+        ``REASONS[code]``, or None for 0 (the episode goes on).
+
+    Examples
+    --------
+    >>> from ppc_marl.task.termination import reason_name
+    >>> reason_name(2), reason_name(0)
+    ('collision', None)
+    """
     return None if int(code) == 0 else REASONS[int(code)]
 
 
 def reason_code(name: str) -> int:
-    """The code of a reason name."""
+    """The code of a reason name.
+
+    Parameters
+    ----------
+    name : str
+        One of ``REASONS``.
+
+    Returns
+    -------
+    int
+        Its index in ``REASONS`` (the table's code).
+
+    Raises
+    ------
+    ValueError
+        If ``name`` is not a reason (raised by ``tuple.index``).
+    """
     return REASONS.index(name)
 
 
 def terminate_mask(terminate_on) -> np.ndarray:
-    """``(len(REASONS),)`` bool: which reasons end an episode; unknown names raise."""
+    """``(len(REASONS),)`` bool: which reasons end an episode; unknown names raise.
+
+    Parameters
+    ----------
+    terminate_on : iterable of str
+        Reasons among ``TERMINATION_REASONS`` that end an episode.
+
+    Returns
+    -------
+    (len(REASONS),) bool array
+        True at the chosen reasons' codes, and always at ``diverged``.
+
+    Raises
+    ------
+    ValueError
+        If a name is not in ``TERMINATION_REASONS``.
+    """
     chosen = tuple(terminate_on)
     bad = sorted(set(chosen) - set(TERMINATION_REASONS))
     if bad:
@@ -71,8 +120,24 @@ def _any(flags, col) -> bool:
 
 @kernel(internal=True)
 def end_reason(diverged, flags, singular, mask) -> int:
-    """The code of why the episode ends after a period (0: it goes on); ``flags`` (M, 3)
-    from the scorer, ``mask`` from :func:`terminate_mask`."""
+    """The code of why the episode ends after a period (0: it goes on).
+
+    Parameters
+    ----------
+    diverged : bool
+        The state became non-finite or degenerate.
+    flags : (M, 3) float array
+        Per edge, from the scorer: collided, disconnected, left an envelope (> 0: yes).
+    singular : bool
+        An attitude came within ``singularity_margin`` of ``|theta| = pi/2``.
+    mask : (len(REASONS),) bool array
+        From :func:`terminate_mask`.
+
+    Returns
+    -------
+    int
+        The first reason of the table, in its order, that holds and is in ``mask``.
+    """
     if diverged:
         return R_DIVERGED
     if mask[R_COLLISION] and _any(flags, F_COLLIDED):
