@@ -72,7 +72,19 @@ class _ObsPolicy:
         raise NotImplementedError
 
     def act(self, observations: dict) -> dict:
-        """Actions for every agent in ``observations`` (PettingZoo dict API)."""
+        """Actions for every agent in ``observations`` (PettingZoo dict API).
+
+        Parameters
+        ----------
+        observations : dict of str to (size,) array
+            Observations by agent name (any subset of the env's agents).
+
+        Returns
+        -------
+        dict of str to (6,) array
+            Normalized actions by agent name; float64 for float64 observations, else
+            float32.
+        """
         names = list(observations)
         if not names:
             return {}
@@ -85,7 +97,23 @@ class _ObsPolicy:
         return dict(zip(names, acts.astype(_out_dtype(raw)), strict=True))
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
-        """SB3-style: ``(R, size)`` rows (row r is agent ``r % N``) or one joint vector."""
+        """SB3-style: ``(R, size)`` rows (row r is agent ``r % N``) or one joint vector.
+
+        Parameters
+        ----------
+        observation : (R, size) or (N * size,) array_like
+            Rows of per-agent observations, or the joint view's one vector.
+        state, episode_start, deterministic
+            Ignored (SB3's signature).
+
+        Returns
+        -------
+        actions : (R, 6) or (N * 6,) array
+            Normalized actions in the shape of the input (float64 for float64
+            observations, else float32).
+        state : None
+            No recurrent state.
+        """
         obs = np.asarray(observation)
         size = self.layout.size
         joint = obs.ndim == 1 and obs.shape[0] == self._n * size
@@ -107,6 +135,23 @@ class ControllerPolicy(_ObsPolicy):
     ``rho_v(0)``) sets it from each agent's first observation of an episode
     (``time == 0``): the policy's only internal state, per row of the calls it sees (so
     one instance per env, or per batch layout).
+
+    Parameters
+    ----------
+    env : ParallelEnv, AEC env, joint view, FormationBatchEnv or SharedPolicyVecEnv
+        A ppc_marl environment: its scenario, observation layout and action scales
+        are read once.
+    name : str
+        A registered controller's name.
+    **options
+        The controller's options (its ``pack``).
+
+    Raises
+    ------
+    TypeError
+        If ``env`` is not a ppc_marl environment, or an option is unknown.
+    ValueError
+        If ``name`` is not a registered controller.
     """
 
     def __init__(self, env, name: str, **options):
@@ -171,6 +216,7 @@ class ControllerPolicy(_ObsPolicy):
         Returns
         -------
         (R,) float array
+            1 at zero error, 0 on the bound.
 
         Raises
         ------
@@ -198,6 +244,12 @@ class PPCPolicy(ControllerPolicy):
 
     ``rho_v(0) = rho_v0_gain |e_v(0)| + rho_v0_offset`` is set from each agent's first
     observation of an episode (``time == 0``).
+
+    Parameters
+    ----------
+    env : ParallelEnv, AEC env, joint view, FormationBatchEnv or SharedPolicyVecEnv
+        A ppc_marl environment: its scenario, observation layout and action scales
+        are read once.
     """
 
     def __init__(self, env):
@@ -207,7 +259,14 @@ class PPCPolicy(ControllerPolicy):
 class GradientPolicy(ControllerPolicy):
     """The classic gradient baseline (:mod:`ppc_marl.controllers.gradient`) from observations.
 
-    ``gains`` override its defaults.
+    Parameters
+    ----------
+    env : ParallelEnv, AEC env, joint view, FormationBatchEnv or SharedPolicyVecEnv
+        A ppc_marl environment: its scenario, observation layout and action scales
+        are read once.
+    **gains
+        ``k_p``, ``k_v``, ``k_q``, ``k_w``: override the defaults
+        (:data:`ppc_marl.controllers.gradient.DEFAULTS`).
     """
 
     def __init__(self, env, **gains):
@@ -215,7 +274,14 @@ class GradientPolicy(ControllerPolicy):
 
 
 class ZeroPolicy(ControllerPolicy):
-    """Zero force and torque (the team falls under gravity)."""
+    """Zero force and torque (the team falls under gravity).
+
+    Parameters
+    ----------
+    env : ParallelEnv, AEC env, joint view, FormationBatchEnv or SharedPolicyVecEnv
+        A ppc_marl environment: its scenario, observation layout and action scales
+        are read once.
+    """
 
     def __init__(self, env):
         super().__init__(env, "zero")
@@ -225,6 +291,14 @@ class RandomPolicy(_ObsPolicy):
     """Uniform random actions in ``[-1, 1]`` from its own seeded generator.
 
     Components without an actuator limit get zero.
+
+    Parameters
+    ----------
+    env : ParallelEnv, AEC env, joint view, FormationBatchEnv or SharedPolicyVecEnv
+        A ppc_marl environment: its scenario, observation layout and action scales
+        are read once.
+    seed : int, optional
+        Seed of the policy's generator (None: fresh entropy).
     """
 
     def __init__(self, env, seed: int | None = None):
@@ -243,7 +317,41 @@ _NAMED = {"ppc": PPCPolicy, "gradient": GradientPolicy, "zero": ZeroPolicy}
 
 
 def policy_for(name: str, env, **options) -> _ObsPolicy:
-    """The observation policy of registered controller ``name`` (or ``"random"``)."""
+    """The observation policy of registered controller ``name`` (or ``"random"``).
+
+    Parameters
+    ----------
+    name : str
+        A registered controller's name, or ``"random"``.
+    env : ParallelEnv, AEC env, joint view, FormationBatchEnv or SharedPolicyVecEnv
+        A ppc_marl environment: its scenario, observation layout and action scales
+        are read once.
+    **options
+        The controller's options (``"random"``: ``seed``).
+
+    Returns
+    -------
+    ControllerPolicy or RandomPolicy
+        :class:`PPCPolicy`, :class:`GradientPolicy` or :class:`ZeroPolicy` for their
+        controllers, a :class:`ControllerPolicy` for any other one.
+
+    Raises
+    ------
+    ValueError
+        If ``name`` is neither registered nor ``"random"``.
+    TypeError
+        If ``env`` is not a ppc_marl environment, or an option is unknown.
+
+    Examples
+    --------
+    >>> from ppc_marl import parallel_env
+    >>> from ppc_marl.policies import policy_for
+    >>> env = parallel_env(scenario="default")
+    >>> observations, _ = env.reset(seed=0)
+    >>> actions = policy_for("ppc", env).act(observations)
+    >>> len(actions) == len(env.agents), actions["agent_0"].shape
+    (True, (6,))
+    """
     if name == "random":
         return RandomPolicy(env, **options)
     controller(name)  # a clear error for an unknown name

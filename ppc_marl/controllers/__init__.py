@@ -62,7 +62,13 @@ for _c in CONTROLLERS.values():
 
 
 def names() -> tuple[str, ...]:
-    """The registered controllers' names."""
+    """The registered controllers' names.
+
+    Returns
+    -------
+    tuple of str
+        The keys of :data:`CONTROLLERS`, in the table's order.
+    """
     return tuple(CONTROLLERS)
 
 
@@ -71,12 +77,39 @@ def default_policies() -> tuple[str, ...]:
 
     Those marked ``default_baseline=True``, in the table's order (the reference, ``ppc``,
     first).
+
+    Returns
+    -------
+    tuple of str
+        Controller names.
     """
     return tuple(c.name for c in CONTROLLERS.values() if c.default_baseline)
 
 
 def controller(name: str) -> Controller:
-    """The registered controller ``name``; a ValueError lists the valid names."""
+    """The registered controller ``name``; a ValueError lists the valid names.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`CONTROLLERS` (see :func:`names`).
+
+    Returns
+    -------
+    Controller
+        Its registry entry.
+
+    Raises
+    ------
+    ValueError
+        If ``name`` is not registered (the message lists the valid names).
+
+    Examples
+    --------
+    >>> from ppc_marl.controllers import controller
+    >>> controller("ppc").own_envelope
+    True
+    """
     try:
         return CONTROLLERS[name]
     except (KeyError, TypeError):

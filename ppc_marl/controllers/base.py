@@ -37,7 +37,23 @@ __all__ = ["Controller", "act_rows", "margin_rows", "to_action"]
 
 @dataclass(frozen=True)
 class Controller:
-    """A registered controller: its name, one-line summary and module."""
+    """A registered controller: its name, one-line summary and module.
+
+    Parameters
+    ----------
+    name : str
+        The registry's key (``simulate``'s and the CLI's choice).
+    summary : str
+        One line on the law.
+    module : module
+        The controller module (``Params``, ``pack``, ``MEM_WIDTH`` and the kernels
+        ``init``, ``act`` and ``margin``; see :mod:`ppc_marl.controllers.base`).
+    own_envelope : bool
+        The controller has an envelope of its own (tracked by the monitor as level "v").
+    default_baseline : bool
+        Judged by default: one of ``ppc-marl evaluate``'s and ``run_evaluation``'s
+        policies when none are named (:func:`ppc_marl.controllers.default_policies`).
+    """
 
     name: str
     summary: str
@@ -50,18 +66,40 @@ class Controller:
     default_baseline: bool = False
 
     def pack(self, scenario, **options):
-        """The controller's compiled parameters for ``scenario`` (options validated)."""
+        """The controller's compiled parameters for ``scenario`` (options validated).
+
+        Parameters
+        ----------
+        scenario : Scenario
+            A validated scenario.
+        **options
+            The controller's options (its module's ``pack``).
+
+        Returns
+        -------
+        NamedTuple
+            An instance of the module's ``Params``.
+
+        Raises
+        ------
+        TypeError
+            If an option is unknown (raised by the module's ``pack``).
+        """
         return self.module.pack(scenario, **options)
 
     @property
     def mem_width(self) -> int:
+        """Floats of memory per agent (the module's ``MEM_WIDTH``)."""
         return int(self.module.MEM_WIDTH)
 
 
 @kernel
 def to_action(u, scale, out) -> None:
-    """Generalized force ``u`` (6,) [N, N m] to a normalized action ``out`` (6,): divided by
-    the actuator limits and clipped to [-1, 1]; unscaled where the limit is infinite."""
+    """Generalized force ``u`` (6,) [N, N m] to a normalized action ``out`` (6,).
+
+    Divided by the actuator limits ``scale`` (6,) and clipped to [-1, 1]; unscaled where
+    the limit is infinite.
+    """
     for c in range(6):
         if math.isinf(scale[c]):
             out[c] = u[c]
@@ -71,11 +109,13 @@ def to_action(u, scale, out) -> None:
 
 @kernel
 def act_rows(obs, own_size, n_slots, params, agent_of_row, mem, scale, view, out, held) -> None:
-    """The law of ``params``' controller on each row of ``obs`` (R, size) float64, from
-    that row alone: ``out`` (R, 6) normalized actions (``agent_of_row`` (R,): the agent
-    index a row belongs to). ``mem`` (R, MEM_WIDTH) is (re)initialized where the row's
-    time is 0 (an episode's first observation) or its first entry is NaN; ``held`` (3,)
-    += the errors held at a bound."""
+    """The law of ``params``' controller on each row of ``obs`` (R, size) float64.
+
+    From that row alone: ``out`` (R, 6) normalized actions (``agent_of_row`` (R,): the
+    agent index a row belongs to). ``mem`` (R, MEM_WIDTH) is (re)initialized where the
+    row's time is 0 (an episode's first observation) or its first entry is NaN; ``held``
+    (3,) += the errors held at a bound.
+    """
     u = np.empty(6)
     for r in range(obs.shape[0]):
         o = obs[r]
@@ -90,9 +130,12 @@ def act_rows(obs, own_size, n_slots, params, agent_of_row, mem, scale, view, out
 
 @kernel
 def margin_rows(obs, own_size, n_slots, params, agent_of_row, mem, view, out) -> None:
-    """The normalized margin of the controller's own envelope (``law_margin``) on each row
-    of ``obs`` (R, size) float64, from that row and its memory row of ``mem`` (as
-    :func:`act_rows` left it): ``out`` (R,) (``inf`` for a law without an envelope)."""
+    """The normalized margin of the controller's own envelope on each row of ``obs``.
+
+    ``law_margin`` on each row of ``obs`` (R, size) float64, from that row and its
+    memory row of ``mem`` (as :func:`act_rows` left it): ``out`` (R,) (``inf`` for a law
+    without an envelope).
+    """
     for r in range(obs.shape[0]):
         o = obs[r]
         ns = view_from_observation(o, own_size, n_slots, view)

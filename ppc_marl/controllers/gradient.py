@@ -1,6 +1,8 @@
-"""The classic analytic baseline: second-order distance gradient with damping plus
-orientation consensus (Krick, Broucke & Francis 2009; Dimarogonas & Johansson 2009 for
-trees). It has no performance guarantee: no envelope, no collision or connectivity bound.
+"""The classic analytic baseline: distance gradient with damping, orientation consensus.
+
+A second-order distance gradient with damping plus orientation consensus (Krick, Broucke
+& Francis 2009; Dimarogonas & Johansson 2009 for trees). It has no performance
+guarantee: no envelope, no collision or connectivity bound.
 
 Per agent ``i``, from the same local view as PPC::
 
@@ -31,6 +33,22 @@ MEM_WIDTH = 0
 
 
 class Params(NamedTuple):
+    """The gradient law's gains and nominal weight.
+
+    Parameters
+    ----------
+    k_p : float [N/m^3]
+        Distance gain.
+    k_v : float [N s/m]
+        Velocity damping.
+    k_q : float [N m/rad]
+        Orientation consensus gain.
+    k_w : float [N m s/rad]
+        Body-rate damping.
+    mg : float [N]
+        Nominal weight ``m_hat g`` (the middle of the mass range), fed forward.
+    """
+
     k_p: float
     k_v: float
     k_q: float
@@ -39,7 +57,27 @@ class Params(NamedTuple):
 
 
 def pack(scenario, **gains) -> Params:
-    """Gains (``DEFAULTS`` overridden by ``gains``); unknown names raise ``TypeError``."""
+    """Gains (``DEFAULTS`` overridden by ``gains``); unknown names raise ``TypeError``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its mass range and gravity give the nominal weight.
+    **gains
+        ``k_p``, ``k_v``, ``k_q``, ``k_w`` (each >= 0).
+
+    Returns
+    -------
+    Params
+        The gains and ``m_hat g``.
+
+    Raises
+    ------
+    TypeError
+        If a gain name is unknown.
+    ValueError
+        If a gain is negative (or NaN).
+    """
     unknown = sorted(set(gains) - set(DEFAULTS))
     if unknown:
         raise TypeError(f"unknown gradient gain(s) {unknown}; valid: {sorted(DEFAULTS)}")

@@ -76,7 +76,16 @@ A_GAMMA, A_L_V, A_RHO_INF = AGENT.start("gamma", "l_v", "rho_inf")
 
 
 class Params(NamedTuple):
-    """PPC's velocity-level design (the edges' design is in the view)."""
+    """PPC's velocity-level design (the edges' design is in the view).
+
+    Parameters
+    ----------
+    agent : (N, AGENT.width) float array
+        Per agent: ``gamma``, ``l_v`` [1/s] and the floors ``rho_v_inf`` (x3) [m/s] and
+        ``rho_omega_inf`` (x3) [rad/s].
+    rho_v0_gain, rho_v0_offset : float
+        ``rho_v(0) = gain |e_v(0)| + offset`` (``eq:u_i``'s envelope start).
+    """
 
     agent: np.ndarray  # (N, AGENT.width)
     rho_v0_gain: float
@@ -84,7 +93,26 @@ class Params(NamedTuple):
 
 
 def pack(scenario, **options) -> Params:
-    """PPC's parameters from the scenario (PPC takes no options)."""
+    """PPC's parameters from the scenario (PPC takes no options).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its velocity level (``gamma``, ``l_v``, ``rho_v_inf``, ``rho_omega_inf``,
+        ``rho_v0_gain``, ``rho_v0_offset``).
+    **options
+        Must be empty.
+
+    Returns
+    -------
+    Params
+        The per-agent design.
+
+    Raises
+    ------
+    TypeError
+        If any option is given.
+    """
     if options:
         raise TypeError(f"ppc takes no options, got {sorted(options)}")
     s = scenario
@@ -98,8 +126,11 @@ def pack(scenario, **options) -> Params:
 
 @kernel(internal=True)
 def desired_velocity(ns, view):
-    """Step I for one agent (``eq:vel_i_des``): ``(held_p, held_q, v_des (6 floats))``,
-    ``v_des = (pdot_des [m/s], omega_des [rad/s], body frame)``."""
+    """Step I for one agent (``eq:vel_i_des``): ``(held_p, held_q, v_des (6 floats))``.
+
+    ``v_des = (pdot_des [m/s], omega_des [rad/s], body frame)``; ``held_p`` and
+    ``held_q`` count the normalized errors held at a bound.
+    """
     ax = ay = az = 0.0
     b0 = b1 = b2 = 0.0
     held_p = 0

@@ -1,5 +1,8 @@
-"""Zero force and torque: the team falls under gravity. The smallest controller module,
-and the one to copy for a new controller (see CONTRIBUTING.md)."""
+"""Zero force and torque: the team falls under gravity.
+
+The smallest controller module, and the one to copy for a new controller (see
+CONTRIBUTING.md).
+"""
 
 from __future__ import annotations
 
@@ -15,13 +18,37 @@ MEM_WIDTH = 0
 
 
 class Params(NamedTuple):
-    """No parameters (numba needs a record with a field)."""
+    """No parameters (numba needs a record with a field).
+
+    Parameters
+    ----------
+    unused : float
+        Always 0.
+    """
 
     unused: float
 
 
 def pack(scenario, **options) -> Params:
-    """Zero takes no options."""
+    """Zero takes no options.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Not used.
+    **options
+        Must be empty.
+
+    Returns
+    -------
+    Params
+        ``Params(0.0)``.
+
+    Raises
+    ------
+    TypeError
+        If any option is given.
+    """
     if options:
         raise TypeError(f"zero takes no options, got {sorted(options)}")
     return Params(0.0)

@@ -61,8 +61,23 @@ __all__ = ["FormationBatchEnv", "validated_actions"]
 def validated_actions(actions, n_copies: int, n_agents: int) -> np.ndarray:
     """Return ``actions`` as a contiguous float64 array (n_copies * n_agents, 6).
 
-    Raises a ``ValueError`` naming the shape, the dtype or the first entry (copy, agent)
-    with a non-finite action.
+    Parameters
+    ----------
+    actions : array_like, shape (n_copies * n_agents, 6)
+        Row ``b * N + i`` is agent ``i`` of copy ``b``.
+    n_copies, n_agents : int
+        Copies B and agents N per copy.
+
+    Returns
+    -------
+    ndarray of float64, shape (n_copies * n_agents, 6)
+        C-contiguous (a copy only when needed).
+
+    Raises
+    ------
+    ValueError
+        If the shape is wrong, the dtype is not numeric, or an entry's action is
+        non-finite (naming the first such entry, its copy and agent).
     """
     a = np.asarray(actions)
     num = n_copies * n_agents
@@ -87,7 +102,9 @@ class FormationBatchEnv:
     Parameters
     ----------
     scenario : str or Scenario
+        A scenario name, a ``.toml`` path or a scenario.
     n_copies : int
+        Number of independent teams B, at least 1.
     seed : int, optional
         Seeds copy ``b`` with ``seed + b`` at the first ``reset()``.
     autoreset : bool
@@ -97,6 +114,14 @@ class FormationBatchEnv:
         As :class:`FormationParallelEnv` (``max_cycles``, ``reward_weights``,
         ``team_reward``, ``terminate_on``, ``observe_position``, ``obs_dtype``, scenario
         overrides).
+
+    Raises
+    ------
+    TypeError
+        If ``n_copies`` is not an integer, or an env argument is unknown.
+    ValueError
+        If ``n_copies < 1``, ``render_mode`` is other than None or ``"rgb_array"``, an
+        env argument is invalid, or ``seed`` is negative.
     """
 
     def __init__(
@@ -175,7 +200,26 @@ class FormationBatchEnv:
 
     # ------------------------------------------------------------------ VecEnv API
     def seed(self, seed: int | None = None):
-        """Copy ``b`` gets ``seed + b`` at the next ``reset()``; returns per-entry seeds."""
+        """Copy ``b`` gets ``seed + b`` at the next ``reset()``; returns per-entry seeds.
+
+        Parameters
+        ----------
+        seed : int, optional
+            The base seed, >= 0; None draws one from fresh entropy.
+
+        Returns
+        -------
+        list of int
+            The seed of each entry (``num_envs``; the entries of copy ``b`` share
+            ``seed + b``).
+
+        Raises
+        ------
+        TypeError
+            If ``seed`` is not an integer.
+        ValueError
+            If ``seed`` is negative.
+        """
         if seed is None:
             seed = int(np.random.SeedSequence().generate_state(1)[0])
         base = validate_seed(seed)
@@ -184,7 +228,20 @@ class FormationBatchEnv:
         return [s for s in self._copy_seeds for _ in range(self.n_agents)]
 
     def seed_copies(self, seeds) -> None:
-        """Give copy ``b`` the seed ``seeds[b]`` (one per copy) at the next ``reset()``."""
+        """Give copy ``b`` the seed ``seeds[b]`` (one per copy) at the next ``reset()``.
+
+        Parameters
+        ----------
+        seeds : sequence of int
+            ``n_copies`` seeds, each >= 0.
+
+        Raises
+        ------
+        TypeError
+            If a seed is not an integer.
+        ValueError
+            If a seed is negative or there are not ``n_copies`` of them.
+        """
         seeds = [validate_seed(s) for s in seeds]
         if len(seeds) != self.n_copies:
             raise ValueError(
@@ -292,6 +349,18 @@ class FormationBatchEnv:
 
         Only with ``autoreset=False``: their state, monitor and observations stay as they
         are. The judge freezes a copy whose policy failed.
+
+        Parameters
+        ----------
+        copies : array_like of int
+            Copy indices in ``[0, n_copies)``.
+
+        Raises
+        ------
+        RuntimeError
+            With ``autoreset=True``.
+        ValueError
+            If an index is out of range.
         """
         if self.autoreset:
             raise RuntimeError("freeze() needs autoreset=False (a finished copy would restart)")
@@ -305,7 +374,27 @@ class FormationBatchEnv:
             raise ValueError(formation_failure_message(self.scenario, copy))
 
     def step(self, actions):
-        """``(obs, rewards, dones, infos)`` after one control period of every copy."""
+        """``(obs, rewards, dones, infos)`` after one control period of every copy.
+
+        :meth:`step_async` then :meth:`step_wait`.
+
+        Parameters
+        ----------
+        actions : array_like, shape (num_envs, 6)
+            One finite normalized action per entry.
+
+        Returns
+        -------
+        obs, rewards, dones, infos
+            As :meth:`step_wait`.
+
+        Raises
+        ------
+        RuntimeError
+            Before the first ``reset()``.
+        ValueError
+            As :meth:`step_async` and :meth:`step_wait`.
+        """
         self.step_async(actions)
         return self.step_wait()
 
@@ -421,7 +510,18 @@ class FormationBatchEnv:
         self.template.close()
 
     def render(self, mode: str | None = None):
-        """Frame of copy 0 (``rgb_array``)."""
+        """Frame of copy 0 (``rgb_array``).
+
+        Parameters
+        ----------
+        mode : str, optional
+            Ignored: the env renders ``rgb_array`` only.
+
+        Returns
+        -------
+        ndarray of uint8, shape (height, width, 3)
+            Copy 0's current state drawn by the template env.
+        """
         t = self.template
         t.engine.state.x[0] = self.engine.state.x[0]
         t.engine.state.periods[0] = self.engine.state.periods[0]

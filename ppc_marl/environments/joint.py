@@ -22,6 +22,18 @@ class FormationJointEnv(gymnasium.Env):
     observations) to joint action ``(N * 6,)``; reward: the team mean of the agents'
     rewards; ``terminated`` / ``truncated``: the team's; ``info["cost"]``: the team's
     total cost, ``info["agents"]``: every agent's info. Arguments as the ParallelEnv.
+
+    Parameters
+    ----------
+    scenario : str or Scenario
+        A scenario name, a ``.toml`` path or a scenario.
+    **kwargs
+        Env options and scenario overrides, as :class:`FormationParallelEnv`.
+
+    Raises
+    ------
+    TypeError, ValueError
+        As :class:`FormationParallelEnv` for an unknown or invalid argument.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 25}
@@ -109,7 +121,13 @@ class FormationJointEnv(gymnasium.Env):
         return self._joint(obs), reward, bool(any(term.values())), bool(any(trunc.values())), info
 
     def render(self):
-        """Gymnasium Env.render: the ParallelEnv's frame (:meth:`FormationParallelEnv.render`)."""
+        """Gymnasium Env.render: the ParallelEnv's frame (:meth:`FormationParallelEnv.render`).
+
+        Returns
+        -------
+        ndarray or None
+            The (height, width, 3) uint8 frame with ``render_mode="rgb_array"``, else None.
+        """
         return self.par_env.render()
 
     def close(self):

@@ -28,7 +28,29 @@ DEFAULT_N_SLOTS = 4
 
 @dataclass(frozen=True)
 class EnvOptions:
-    """The validated options of an env (see ``FormationParallelEnv`` for their meaning)."""
+    """The validated options of an env (see ``FormationParallelEnv`` for their meaning).
+
+    Parameters
+    ----------
+    render_mode : {"human", "rgb_array"} or None
+        How the env renders (None: it does not).
+    max_cycles : int
+        Control periods per episode before truncation.
+    observe_position : bool
+        The own absolute position is part of the observation.
+    weights : RewardWeights
+        The reward terms' weights.
+    team_reward : bool
+        Every agent gets the team mean of each term.
+    terminate_on : tuple of str
+        Reasons among ``TERMINATION_REASONS`` that end an episode.
+    obs_dtype : numpy.dtype
+        float32 or float64.
+    render_size : (int, int)
+        Width and height of a frame [px].
+    n_slots : int
+        Neighbour slots per observation.
+    """
 
     render_mode: str | None
     max_cycles: int
@@ -63,7 +85,24 @@ def _flag(name, value) -> bool:
 def positive_int(name: str, value) -> int:
     """``value`` as a Python int >= 1 (numpy integers accepted; bools refused).
 
-    Raises ``TypeError`` for a non-integer and ``ValueError`` below 1, naming ``name``.
+    Parameters
+    ----------
+    name : str
+        The argument's name, for the messages.
+    value : int
+        The value to check.
+
+    Returns
+    -------
+    int
+        ``int(value)``.
+
+    Raises
+    ------
+    TypeError
+        If ``value`` is not an integer (a bool is not).
+    ValueError
+        If ``value < 1``.
     """
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
         raise TypeError(f"{name} must be an integer >= 1, got {value!r}")
@@ -76,6 +115,34 @@ def parse_env_args(scenario, kwargs: dict) -> tuple[Scenario, EnvOptions]:
     """Split ``kwargs`` into env options and scenario overrides; validate both.
 
     Unknown names raise ``TypeError`` listing the valid ones; nothing is half-applied.
+
+    Parameters
+    ----------
+    scenario : str, Path or Scenario
+        A scenario name, a ``.toml`` path or a scenario.
+    kwargs : dict
+        Env options (``render_mode``, ``max_cycles``, ``observe_position``,
+        ``reward_weights``, ``team_reward``, ``terminate_on``, ``obs_dtype``,
+        ``render_size``, ``n_slots``) and flat scenario fields.
+
+    Returns
+    -------
+    scenario : Scenario
+        The scenario with the overrides applied.
+    options : EnvOptions
+        The validated options (defaults filled in: ``max_cycles`` is the scenario's
+        ``n_steps``, ``n_slots`` the larger of ``DEFAULT_N_SLOTS`` and its largest
+        degree).
+
+    Raises
+    ------
+    TypeError
+        If a name is neither an option nor a scenario field, a flag is not a bool, or
+        ``reward_weights`` is not a dict (or an unknown term).
+    ValueError
+        If an option's value is invalid (render mode, dtype, ``render_size`` outside
+        [16, 4096], an unknown termination reason, ``n_slots`` below the scenario's
+        largest degree, a negative weight) or the scenario is invalid.
     """
     opts = dict(_DEFAULTS)
     overrides = {}
@@ -149,7 +216,25 @@ def parse_env_args(scenario, kwargs: dict) -> tuple[Scenario, EnvOptions]:
 
 
 def validate_seed(seed) -> int:
-    """A seed as a Python int >= 0 (numpy integers accepted); anything else raises."""
+    """A seed as a Python int >= 0 (numpy integers accepted); anything else raises.
+
+    Parameters
+    ----------
+    seed : int
+        The seed to check.
+
+    Returns
+    -------
+    int
+        ``int(seed)``.
+
+    Raises
+    ------
+    TypeError
+        If ``seed`` is not an integer (a bool is not).
+    ValueError
+        If ``seed < 0``.
+    """
     if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, numbers.Integral):
         raise TypeError(f"seed must be a non-negative integer or None, got {seed!r}")
     if int(seed) < 0:

@@ -132,6 +132,20 @@ class FormationParallelEnv(ParallelEnv):
     are unchanged. ``formation_v2``: the observation has ``n_slots`` = 4 neighbour slots
     by default on every team (``v1``: the scenario's largest degree), so its size no
     longer depends on the team; rewards and episodes are unchanged.
+
+    Parameters
+    ----------
+    scenario : str, Path or Scenario
+        A scenario name, a ``.toml`` path or a scenario (default ``"default"``).
+    **kwargs
+        The options of the **Arguments** table above and flat scenario overrides.
+
+    Raises
+    ------
+    TypeError
+        If an argument is neither an option nor a scenario field, or has the wrong type.
+    ValueError
+        If an option's value or the scenario is invalid.
     """
 
     metadata = {
@@ -362,7 +376,24 @@ class FormationParallelEnv(ParallelEnv):
         return f
 
     def validate_actions(self, actions) -> np.ndarray:
-        """The live agents' actions stacked (N, 6) float64; raise ValueError naming the agent."""
+        """The live agents' actions stacked (N, 6) float64; raise ValueError naming the agent.
+
+        Parameters
+        ----------
+        actions : dict of str to (6,) array_like
+            One action per live agent, no more.
+
+        Returns
+        -------
+        ndarray of float64, shape (N, 6)
+            The actions in the order of ``agents``.
+
+        Raises
+        ------
+        ValueError
+            If ``actions`` is not a mapping, misses a live agent, names an unknown or
+            finished one, or an action is not 6 finite numbers (naming the agent).
+        """
         if not isinstance(actions, Mapping):
             raise ValueError(f"actions must be a dict agent -> (6,) array, got {type(actions)}")
         agents = self.agents
@@ -387,7 +418,20 @@ class FormationParallelEnv(ParallelEnv):
         return stacked.astype(np.float64)
 
     def validate_action(self, agent, action) -> None:
-        """Raise ValueError (naming ``agent``) unless ``action`` is 6 finite numbers."""
+        """Raise ValueError (naming ``agent``) unless ``action`` is 6 finite numbers.
+
+        Parameters
+        ----------
+        agent : str
+            The agent's name, for the message.
+        action : array_like
+            Its action.
+
+        Raises
+        ------
+        ValueError
+            If the dtype is not numeric, the shape is not (6,) or a value is non-finite.
+        """
         arr = np.asarray(action)
         if arr.dtype.kind not in "fiu":
             raise ValueError(f"{agent}: action dtype must be numeric, got {arr.dtype}")
@@ -531,7 +575,14 @@ class FormationParallelEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ extras
     def state(self) -> np.ndarray:
-        """Global state: per agent p, ZYX q, v, omega (12 each), then t; float32."""
+        """Global state: per agent p, ZYX q, v, omega (12 each), then t; float32.
+
+        Returns
+        -------
+        ndarray of float32, shape (N * 12 + 1,)
+            Agent-major ``p`` [m], ``q`` [rad], ``v`` [m/s], ``omega`` [rad/s], then the
+            time [s] (``state_space``).
+        """
         p, q, v, w = unpack_state(self.engine.state.x[0])
         flat = np.concatenate([p, q, v, w], axis=1).ravel()
         return np.concatenate([flat, self.engine.t[:1]]).astype(np.float32)
@@ -586,7 +637,19 @@ class FormationParallelEnv(ParallelEnv):
             self._renderer = None
 
     def fresh_copy(self, **changes) -> FormationParallelEnv:
-        """A new env built with the same arguments (``changes`` replace some of them)."""
+        """A new env built with the same arguments (``changes`` replace some of them).
+
+        Parameters
+        ----------
+        **changes
+            Arguments of the constructor (options or scenario fields) that replace this
+            env's.
+
+        Returns
+        -------
+        FormationParallelEnv
+            A new env of this env's class, not reset.
+        """
         scenario, kwargs = self._init_args
         return type(self)(scenario, **{**kwargs, **changes})
 
@@ -611,20 +674,79 @@ class _AECWrapper(parallel_to_aec_wrapper):
 
 
 def parallel_env(scenario: str | Scenario = "default", **kwargs) -> FormationParallelEnv:
-    """The ParallelEnv (see :class:`FormationParallelEnv` for the arguments)."""
+    """The ParallelEnv (see :class:`FormationParallelEnv` for the arguments).
+
+    Parameters
+    ----------
+    scenario : str, Path or Scenario
+        A scenario name, a ``.toml`` path or a scenario.
+    **kwargs
+        Env options and scenario overrides.
+
+    Returns
+    -------
+    FormationParallelEnv
+        The env, not reset.
+
+    Examples
+    --------
+    >>> from ppc_marl import parallel_env
+    >>> env = parallel_env(scenario="default", n_agents=3)
+    >>> observations, infos = env.reset(seed=0)
+    >>> env.agents
+    ['agent_0', 'agent_1', 'agent_2']
+    """
     return FormationParallelEnv(scenario, **kwargs)
 
 
 def to_aec(par: FormationParallelEnv):
-    """The AEC form of a ParallelEnv (``parallel_to_aec``, checking actions as given)."""
+    """The AEC form of a ParallelEnv (``parallel_to_aec``, checking actions as given).
+
+    Parameters
+    ----------
+    par : FormationParallelEnv
+        The env to wrap.
+
+    Returns
+    -------
+    pettingzoo.utils.wrappers.OrderEnforcingWrapper
+        An AEC env around ``par``; a rejected action raises at once and leaves the cycle
+        as it was.
+    """
     return wrappers.OrderEnforcingWrapper(_AECWrapper(par))
 
 
 def raw_env(scenario: str | Scenario = "default", **kwargs):
-    """The AEC form without PettingZoo's order-enforcing wrapper."""
+    """The AEC form without PettingZoo's order-enforcing wrapper.
+
+    Parameters
+    ----------
+    scenario : str, Path or Scenario
+        A scenario name, a ``.toml`` path or a scenario.
+    **kwargs
+        Env options and scenario overrides (see :class:`FormationParallelEnv`).
+
+    Returns
+    -------
+    pettingzoo.AECEnv
+        ``parallel_to_aec`` of a new ParallelEnv, checking each action as it is given.
+    """
     return _AECWrapper(FormationParallelEnv(scenario, **kwargs))
 
 
 def env(scenario: str | Scenario = "default", **kwargs):
-    """The AEC form (``parallel_to_aec`` of the ParallelEnv, checking actions as given)."""
+    """The AEC form (``parallel_to_aec`` of the ParallelEnv, checking actions as given).
+
+    Parameters
+    ----------
+    scenario : str, Path or Scenario
+        A scenario name, a ``.toml`` path or a scenario.
+    **kwargs
+        Env options and scenario overrides (see :class:`FormationParallelEnv`).
+
+    Returns
+    -------
+    pettingzoo.utils.wrappers.OrderEnforcingWrapper
+        The AEC env (:func:`to_aec` of a new ParallelEnv).
+    """
     return to_aec(FormationParallelEnv(scenario, **kwargs))

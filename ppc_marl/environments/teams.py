@@ -60,6 +60,15 @@ class TeamBatchEnv:
         As :class:`FormationParallelEnv` (``max_cycles``, ``reward_weights``,
         ``team_reward``, ``terminate_on``, ``observe_position``, ``obs_dtype``) except
         ``n_slots`` (the distribution's); unknown ones raise.
+
+    Raises
+    ------
+    TypeError
+        If ``teams`` is neither a TeamDistribution nor a dict, ``n_copies`` is not an
+        integer, or an env argument is unknown.
+    ValueError
+        If ``n_copies < 1``, ``env_kwargs`` names ``n_slots``, ``autoreset``,
+        ``n_copies``, ``seed`` or ``scenario``, or an argument is invalid.
     """
 
     def __init__(
@@ -118,7 +127,25 @@ class TeamBatchEnv:
 
     # ------------------------------------------------------------------ teams
     def team(self, copy: int):
-        """The scenario copy ``copy`` runs now (its current episode's)."""
+        """The scenario copy ``copy`` runs now (its current episode's).
+
+        Parameters
+        ----------
+        copy : int
+            Copy index in ``[0, n_copies)``.
+
+        Returns
+        -------
+        Scenario
+            The list form: its scenario; the per-episode form: its current episode's tree.
+
+        Raises
+        ------
+        RuntimeError
+            Before the first ``reset()``.
+        ValueError
+            If ``copy`` is out of range.
+        """
         g = self._group_of(copy)
         sub = self._subs[g]
         if sub is None:
@@ -126,8 +153,29 @@ class TeamBatchEnv:
         return sub.scenario
 
     def env_of(self, copy: int) -> tuple[FormationBatchEnv, int]:
-        """The batched env running copy ``copy`` now, and the copy's index in it (a
-        per-episode copy's env is a new one every episode)."""
+        """The batched env running copy ``copy`` now, and the copy's index in it.
+
+        A per-episode copy's env is a new one every episode.
+
+        Parameters
+        ----------
+        copy : int
+            Copy index in ``[0, n_copies)``.
+
+        Returns
+        -------
+        env : FormationBatchEnv
+            The env of the copy's group.
+        index : int
+            The copy's index among that env's copies.
+
+        Raises
+        ------
+        RuntimeError
+            Before the first ``reset()``.
+        ValueError
+            If ``copy`` is out of range.
+        """
         g = self._group_of(copy)
         if self._subs[g] is None:
             raise RuntimeError("reset() must be called before env_of()")
@@ -165,7 +213,26 @@ class TeamBatchEnv:
                 sub.max_cycles = value
 
     def seed(self, seed: int | None = None):
-        """Copy ``b`` gets ``seed + b`` at the next ``reset()``; returns per-entry seeds."""
+        """Copy ``b`` gets ``seed + b`` at the next ``reset()``; returns per-entry seeds.
+
+        Parameters
+        ----------
+        seed : int, optional
+            The base seed, >= 0; None draws one from fresh entropy.
+
+        Returns
+        -------
+        list of int
+            The seed of each entry (``num_envs``; copy ``b``'s ``N_b`` entries share
+            ``seed + b``).
+
+        Raises
+        ------
+        TypeError
+            If ``seed`` is not an integer.
+        ValueError
+            If ``seed`` is negative.
+        """
         if seed is None:
             seed = int(np.random.SeedSequence().generate_state(1)[0])
         base = validate_seed(seed)
@@ -173,7 +240,20 @@ class TeamBatchEnv:
         return [s for c, s in enumerate(self._copy_seeds) for _ in range(int(self.sizes[c]))]
 
     def seed_copies(self, seeds) -> None:
-        """Give copy ``b`` the seed ``seeds[b]`` (one per copy) at the next ``reset()``."""
+        """Give copy ``b`` the seed ``seeds[b]`` (one per copy) at the next ``reset()``.
+
+        Parameters
+        ----------
+        seeds : sequence of int
+            ``n_copies`` seeds, each >= 0.
+
+        Raises
+        ------
+        TypeError
+            If a seed is not an integer.
+        ValueError
+            If a seed is negative or there are not ``n_copies`` of them.
+        """
         seeds = [validate_seed(s) for s in seeds]
         if len(seeds) != self.n_copies:
             raise ValueError(f"seed_copies needs {self.n_copies} seeds, got {len(seeds)}")
@@ -196,8 +276,11 @@ class TeamBatchEnv:
         return obs
 
     def _reset_group(self, g: int, copies: list[int]) -> np.ndarray:
-        """New episodes in group ``g``'s env: seeded copies restart their streams, the
-        others continue theirs (a never-started env's streams are fresh entropy)."""
+        """New episodes in group ``g``'s env.
+
+        Seeded copies restart their streams, the others continue theirs (a never-started
+        env's streams are fresh entropy).
+        """
         old = self._subs[g]
         if self.teams.per_episode:
             (c,) = copies
@@ -220,12 +303,47 @@ class TeamBatchEnv:
         return sub.reset()
 
     def step(self, actions):
-        """``(obs, rewards, dones, infos)`` after one control period of every copy."""
+        """``(obs, rewards, dones, infos)`` after one control period of every copy.
+
+        :meth:`step_async` then :meth:`step_wait`.
+
+        Parameters
+        ----------
+        actions : array_like, shape (num_envs, 6)
+            One finite normalized action per entry.
+
+        Returns
+        -------
+        obs, rewards, dones, infos
+            As :meth:`step_wait`.
+
+        Raises
+        ------
+        RuntimeError
+            Before the first ``reset()``.
+        ValueError
+            As :meth:`step_async`, or if a formation could not be drawn.
+        """
         self.step_async(actions)
         return self.step_wait()
 
     def step_async(self, actions) -> None:
-        """Validate ``actions`` (num_envs, 6) and hold them for :meth:`step_wait`."""
+        """Validate ``actions`` (num_envs, 6) and hold them for :meth:`step_wait`.
+
+        Parameters
+        ----------
+        actions : array_like, shape (num_envs, 6)
+            One finite normalized action per entry; rows ``offsets[b]:offsets[b + 1]``
+            are copy ``b``'s.
+
+        Raises
+        ------
+        RuntimeError
+            Before the first ``reset()``.
+        ValueError
+            If the shape is wrong, the dtype is not numeric, or an entry's action is
+            non-finite (naming the entry, its copy and agent).
+        """
         if not self._started:
             raise RuntimeError("reset() must be called before step()")
         a = np.asarray(actions)
@@ -245,9 +363,29 @@ class TeamBatchEnv:
             ) from exc
 
     def step_wait(self):
-        """Step every copy by one control period (autoreset: a finished copy starts its
-        next episode, per-episode form: on its next team). Returns as
-        :meth:`FormationBatchEnv.step_wait`, over this env's entries."""
+        """Step every copy by one control period, with the actions of :meth:`step_async`.
+
+        With autoreset a finished copy starts its next episode (the per-episode form: on
+        its next team).
+
+        Returns
+        -------
+        obs : ndarray, shape (num_envs, layout.size)
+            The observations; a copy reset at this step gives its new episode's first.
+        rewards : ndarray of float32, shape (num_envs,)
+            Each entry's reward.
+        dones : ndarray of bool, shape (num_envs,)
+            True for every entry of a copy that finished at this step (or is frozen).
+        infos : list of dict, length num_envs
+            As :meth:`FormationBatchEnv.step_wait`, over this env's entries.
+
+        Raises
+        ------
+        RuntimeError
+            Without a pending :meth:`step_async`.
+        ValueError
+            If a finished copy's next initial formation could not be sampled.
+        """
         if self._actions is None:
             raise RuntimeError("step_wait() without step_async()")
         a, self._actions = self._actions, None

@@ -1,5 +1,6 @@
-"""Learning curves: a training run judged periodically, into ``learning_curve.csv``
-(written by the trainers of :mod:`ppc_marl.rl`, drawn by ``ppc-marl evaluate``).
+"""Learning curves: a training run judged periodically, into ``learning_curve.csv``.
+
+Written by the trainers of :mod:`ppc_marl.rl`, drawn by ``ppc-marl evaluate``.
 
 Every ``curve_every`` agent-steps (and at the start and the end) the current policy is
 judged by :func:`ppc_marl.evaluate` on ``curve_episodes`` seeded episodes of the
@@ -51,7 +52,8 @@ class CurveWriter:
 
     Parameters
     ----------
-    run_dir : path
+    run_dir : str or Path
+        The run's folder (made if missing); the curve is ``run_dir/learning_curve.csv``.
     scenario : str
         The training scenario (judged with the env's default options).
     episodes : int
@@ -74,7 +76,22 @@ class CurveWriter:
                 csv.writer(fh).writerow(CURVE_FIELDS)
 
     def write(self, agent_steps: int, act: Callable, extra: float = float("nan")) -> dict:
-        """Judge ``act`` now; return the row written."""
+        """Judge ``act`` now; return the row written.
+
+        Parameters
+        ----------
+        agent_steps : int
+            Agent-steps trained so far.
+        act : callable
+            A batched ``act(rows) -> actions`` (see :func:`ppc_marl.evaluate`).
+        extra : float
+            The algorithm's own scalar (NaN: none).
+
+        Returns
+        -------
+        dict
+            The row, by :data:`CURVE_FIELDS` (the module docstring's table).
+        """
         wall = self.offset + time.perf_counter() - self.t0 - self.judging
         t = time.perf_counter()
         rep = evaluate(act, self.scenario, self.episodes, CURVE_SEED, batched=True, name="curve")
@@ -96,6 +113,17 @@ class CurveWriter:
 
 
 def read_curve(path) -> list[dict]:
-    """The rows of a ``learning_curve.csv`` as dicts of floats."""
+    """The rows of a ``learning_curve.csv`` as dicts of floats.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file.
+
+    Returns
+    -------
+    list of dict of str to float
+        One dict per row, keyed by the header's columns.
+    """
     with Path(path).open() as fh:
         return [{k: float(v) for k, v in r.items()} for r in csv.DictReader(fh)]

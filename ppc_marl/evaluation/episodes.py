@@ -42,7 +42,21 @@ ON_ERROR = ("raise", "fail")
 
 @dataclass
 class EpisodeResults:
-    """Per-episode rows, the violations and (optionally) one episode's error trace."""
+    """Per-episode rows, the violations and (optionally) one episode's error trace.
+
+    Parameters
+    ----------
+    rows : list of dict
+        One row per episode: policy, kind, scenario, seed, ``envelopes_held``,
+        ``min_margin``, ``settling_time`` [s], final errors, effort, ``return``,
+        ``cost``, ``steps``, ``policy_error`` and ``shield_activity``.
+    violations : list of dict
+        Every envelope exit, collision and lost link (first time per edge): ``seed``,
+        ``time`` [s], ``kind``, ``level``, ``edge``, the pair and the margin reached.
+    trace : dict or None
+        The first episode's per-step arrays (``TRACE_FIELDS``, and ``pairs``: the edges
+        as agent pairs), when asked for.
+    """
 
     rows: list = field(default_factory=list)
     violations: list = field(default_factory=list)
@@ -207,9 +221,11 @@ TRACE_FIELDS = (
 
 
 def _trace_step(trace: dict, venv: FormationBatchEnv, steps: int) -> None:
-    """Copy 0's errors and envelopes after its ``steps``-th control period (for figures):
+    """Copy 0's errors and envelopes after its ``steps``-th control period (for figures).
+
     ``e_p`` [m^2] inside ``(lower_p, upper_p) = (-C_col, C_con) rho_p``, ``e_q`` [rad]
-    inside ``+-rho_q``, their normalized forms ``xi`` and margins."""
+    inside ``+-rho_q``, their normalized forms ``xi`` and margins.
+    """
     scn = venv.scenario
     t = steps * scn.control_period
     floor = rho_p_floor(scn.rho_p_inf, scn.c_col, scn.c_con)
@@ -335,16 +351,32 @@ def run_episodes(
     Parameters
     ----------
     judged : JudgedPolicy
+        The policy in the judge's form (:func:`~ppc_marl.evaluation.policy_spec.resolve_policy`).
     venv : FormationBatchEnv
         With ``autoreset=False`` and one copy per seed (batched policies) or one copy
         (per-episode policies).
     seeds : sequence of int
+        One episode per seed.
     on_error : {"raise", "fail"}
         See :data:`ON_ERROR`; a policy that cannot act on the first observations always
         raises.
     trace : bool
         Keep the first episode's errors and envelopes per control period
         (:data:`TRACE_FIELDS`, see :func:`_trace_step`) for figures.
+
+    Returns
+    -------
+    EpisodeResults
+        The rows in the order of ``seeds``, the violations, and the trace if asked for.
+
+    Raises
+    ------
+    ValueError
+        If ``on_error`` is not in ``ON_ERROR``.
+    PolicyError
+        If the policy fails on the first observations, or (``on_error="raise"``) at any
+        later step: it raises, returns actions of the wrong shape or dtype, or a
+        non-finite action (naming the policy, seed, step and agent).
     """
     if on_error not in ON_ERROR:
         raise ValueError(f"on_error must be one of {ON_ERROR}, got {on_error!r}")

@@ -64,20 +64,25 @@ ANALYTIC = (*CONTROLLERS, "random")
 
 
 class PolicyError(ValueError):
-    """A policy that cannot act on a scenario, or failed while acting (names the policy,
-    and where it happened: the episode's seed, the step, the agent)."""
+    """A policy that cannot act on a scenario, or failed while acting.
+
+    The message names the policy, and where it happened: the episode's seed, the step,
+    the agent.
+    """
 
 
 class PolicyMismatch(PolicyError):
-    """A policy whose declared observation or action size does not fit a scenario (it may
-    fit another: the evaluation skips it on this one)."""
+    """A policy whose declared observation or action size does not fit a scenario.
+
+    It may fit another: the evaluation skips it on this one.
+    """
 
 
 @dataclass(frozen=True)
 class JudgedPolicy:
     """A policy in the judge's calling convention.
 
-    Attributes
+    Parameters
     ----------
     name : str
         Shown in reports.
@@ -106,9 +111,11 @@ class JudgedPolicy:
 
 
 def _torch_threads() -> None:
-    """At most two torch threads (two cores here: torch's default oversubscribes them),
-    and never more than the process already has: the judge's worker processes run one
-    each, side by side."""
+    """At most two torch threads, and never more than the process already has.
+
+    Two cores here: torch's default oversubscribes them; the judge's worker processes
+    run one each, side by side.
+    """
     try:
         import torch
     except ImportError:  # pragma: no cover - only reached with a model, i.e. with torch
@@ -130,6 +137,12 @@ def resolve_policy(policy, env, *, batched: bool | None = None, name: str | None
         callable's ``batched`` attribute, else the dict form.
     name : str, optional
         The name shown in reports (default: from the spec, class or function).
+
+    Returns
+    -------
+    JudgedPolicy
+        ``policy`` itself if it is one already; a :class:`~ppc_marl.safety.Shield`
+        bound to ``env``; else a batched ``act`` (``per_episode`` for dict policies).
 
     Raises
     ------
@@ -258,8 +271,31 @@ ACTOR_FILE = "actor.npz"
 
 
 def numpy_actor(weights: dict) -> Callable:
-    """A tanh MLP ``{"w0", "b0", ...}`` whose last layer's first 6 outputs are a TanhNormal's
-    ``loc``, as a batched ``act(rows) -> tanh(loc)`` (its deterministic action on [-1, 1])."""
+    """A tanh MLP as a batched ``act(rows) -> tanh(loc)`` (its deterministic action).
+
+    The last layer's first 6 outputs are a TanhNormal's ``loc``; ``tanh(loc)`` is on
+    [-1, 1].
+
+    Parameters
+    ----------
+    weights : dict of str to array
+        ``w0, b0, w1, b1, ...``: layer ``k`` maps ``h`` to ``h @ w_k.T + b_k`` (tanh
+        between layers, none after the last).
+
+    Returns
+    -------
+    callable
+        ``act(rows)``: (R, in_size) to (R, 6) float32; ``act.in_size`` is the input
+        width (``w0.shape[1]``).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from ppc_marl.evaluation.policy_spec import numpy_actor
+    >>> act = numpy_actor({"w0": np.zeros((12, 5)), "b0": np.ones(12)})
+    >>> act.in_size, act(np.zeros((2, 5))).shape
+    (5, (2, 6))
+    """
     layers = [
         (np.asarray(weights[f"w{k}"], np.float64), np.asarray(weights[f"b{k}"], np.float64))
         for k in range(len(weights) // 2)
@@ -297,6 +333,28 @@ def narrowed_to(act: Callable, in_size: int, env, label: str) -> Callable:
     exactly the observation with ``k`` slots when no agent has more than ``k``
     neighbours (slots in incident-edge order, the all-zero padding last). Raises
     :class:`PolicyMismatch` for any other size.
+
+    Parameters
+    ----------
+    act : callable
+        A batched ``act(rows)`` on rows of ``in_size`` entries.
+    in_size : int
+        The observation size ``act`` was trained on.
+    env : ppc_marl environment
+        The env being judged (its layout and the scenario's largest degree).
+    label : str
+        The policy's name, for the message.
+
+    Returns
+    -------
+    callable
+        ``act`` on the first ``in_size`` entries of each of ``env``'s rows.
+
+    Raises
+    ------
+    PolicyMismatch
+        Unless ``in_size`` is ``own_size + k * SLOT_SIZE`` with ``k`` at least the
+        scenario's largest degree and below the env's ``n_slots``.
     """
     lay, degree = env.layout, env.scenario.graph.max_degree
     k, rest = divmod(in_size - lay.own_size, SLOT_SIZE)
@@ -408,6 +466,30 @@ def model_actor(model, env, label: str, algo: str | None = None, beta: float | N
     ``algo="residual_ppo"`` adds the model's bounded residual (``beta``) to PPC's action,
     as training applied it. Raises :class:`PolicyMismatch` when the model's observation
     or action size does not fit ``env``'s team.
+
+    Parameters
+    ----------
+    model : object
+        Has ``predict(obs, deterministic=True)``; its ``observation_space`` and
+        ``action_space`` shapes, if any, are checked (``(N * size,)``: a joint policy).
+    env : ppc_marl environment
+        The env being judged.
+    label : str
+        The policy's name, for the messages.
+    algo : str, optional
+        The run's algorithm; ``"residual_ppo"`` adds the residual to PPC's action.
+    beta : float, optional
+        The residual's bound (with ``algo="residual_ppo"``).
+
+    Returns
+    -------
+    callable
+        ``act(rows)``: (R, size) observations to (R, 6) actions.
+
+    Raises
+    ------
+    PolicyMismatch
+        If the model's declared observation or action shape does not fit.
     """
     n, size = env.scenario.n_agents, env.layout.size
     act = _predict_rows(model, label, n, size)

@@ -13,7 +13,28 @@ __all__ = ["rollout_metrics", "settling_time", "pairwise_collisions"]
 
 
 def settling_time(t: np.ndarray, inside: np.ndarray) -> float:
-    """First time after which ``inside`` (R,) stays True to the end; ``inf`` if never."""
+    """First time after which ``inside`` (R,) stays True to the end; ``inf`` if never.
+
+    Parameters
+    ----------
+    t : (R,) float array [s]
+        Sample times.
+    inside : (R,) bool array_like
+        Whether each sample is inside the band.
+
+    Returns
+    -------
+    float [s]
+        ``t[k]`` of the first sample ``k`` from which every later sample is inside
+        (``t[0]`` if all are), ``inf`` if the last one is not.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from ppc_marl.rollout.metrics import settling_time
+    >>> settling_time(np.arange(4.0), [False, True, False, True])
+    3.0
+    """
     inside = np.asarray(inside, dtype=bool)
     if not inside[-1]:
         return float("inf")
@@ -29,7 +50,19 @@ DENSE_MAX_BODIES = 32
 def pairwise_collisions(p: np.ndarray, radius: np.ndarray) -> int:
     """Number of recorded samples in which any two bodies overlap (any pair, not only edges).
 
-    p : (R, N, 3) [m]; radius : (N,) [m]. Samples with a non-finite position are skipped.
+    Samples with a non-finite position are skipped.
+
+    Parameters
+    ----------
+    p : (R, N, 3) array [m]
+        Positions at each of R samples.
+    radius : (N,) array [m]
+        Body radii; two bodies overlap at a distance <= ``r_i + r_j``.
+
+    Returns
+    -------
+    int
+        The number of samples with at least one overlapping pair.
     """
     p = np.asarray(p, dtype=float)
     radius = np.asarray(radius, dtype=float)
@@ -58,7 +91,26 @@ def pairwise_collisions(p: np.ndarray, radius: np.ndarray) -> int:
 
 
 def rollout_metrics(roll) -> dict:
-    """Envelope, safety, accuracy and effort figures of one rollout (a plain dict)."""
+    """Envelope, safety, accuracy and effort figures of one rollout (a plain dict).
+
+    Parameters
+    ----------
+    roll : Rollout
+        A rollout of :func:`~ppc_marl.rollout.simulate.simulate`.
+
+    Returns
+    -------
+    dict
+        ``envelopes_held`` and ``velocity_envelopes_held`` (bool); the smallest
+        normalized margins (``min_margin_p/q/v``, and per edge or agent); step counts of
+        violations, collisions, connectivity losses and singular attitudes;
+        ``any_pair_collision_samples`` (:func:`pairwise_collisions`); ``diverged``;
+        ``settling_time`` [s] into the steady-state band (:func:`settling_time`); final
+        errors (``final_distance_error_max`` [m], ``final_e_p_max`` [m^2],
+        ``final_e_q_max`` [rad]); effort (``integral_u2``, ``saturation_fraction``,
+        ``held_at_bound``, ``max_abs_force`` [N], ``max_abs_torque`` [N m],
+        ``total_variation_u``).
+    """
     scn = roll.scenario
     st = roll.stats
     mp, mq, mv = roll.min_margin_p, roll.min_margin_q, roll.min_margin_v

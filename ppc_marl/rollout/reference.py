@@ -1,8 +1,8 @@
 """The reference: scipy's ``solve_ivp`` on the continuous closed loop of one team.
 
-The right-hand side is the compiled plant and controller (:func:`~ppc_marl.core.
-dynamics.rhs_at_time`, :func:`~ppc_marl.sim.closed_loop.team_eval`); scipy chooses the
-steps. The gust is held per control period, as in the compiled loop, so the run is
+The right-hand side is the compiled plant and controller
+(:func:`~ppc_marl.core.dynamics.rhs_at_time`, :func:`~ppc_marl.sim.closed_loop.team_eval`);
+scipy chooses the steps. The gust is held per control period, as in the compiled loop, so the run is
 integrated period by period when gusts are on. A terminal event stops the run when any
 envelope (distance, orientation, or the controller's own) is left; margins are tracked
 at every point scipy evaluates the event at (every step, and the event's root
@@ -34,8 +34,41 @@ __all__ = ["run_solve_ivp"]
 
 
 def run_solve_ivp(sim, controller, n_periods, record_every, options, rtol, atol, ivp_method, stop):
-    """Integrate copy 0 of ``sim`` for ``n_periods`` periods; return ``(t, x, u)`` samples
-    every ``record_every`` periods (plus the exit point when an event ended the run)."""
+    """Integrate copy 0 of ``sim`` for ``n_periods`` periods with scipy's ``solve_ivp``.
+
+    Parameters
+    ----------
+    sim : TeamSimulator
+        Reset; copy 0 is integrated and its state, counts and monitor are updated.
+    controller : str
+        A registered controller's name.
+    n_periods : int
+        Control periods to integrate.
+    record_every : int
+        Sample every ``record_every`` periods.
+    options : dict
+        The controller's options.
+    rtol, atol : float
+        ``solve_ivp``'s tolerances.
+    ivp_method : str
+        ``solve_ivp``'s method (``"RK45"``, ``"DOP853"``, ...).
+    stop : bool
+        End the run when an envelope is left (a terminal event).
+
+    Returns
+    -------
+    t : (S,) float array [s]
+        Sample times, from 0; the exit time is the last when an event ended the run.
+    x : (S, N, NX) float array
+        States (unit quaternions).
+    u : (S, N, 6) float array [N, N m]
+        The saturated control at each sample.
+
+    Raises
+    ------
+    RuntimeError
+        If ``solve_ivp`` fails.
+    """
     from scipy.integrate import solve_ivp  # here: 20 MB of imports only this path needs
 
     scn = sim.scenario
@@ -103,9 +136,12 @@ def run_solve_ivp(sim, controller, n_periods, record_every, options, rtol, atol,
 
 
 class _ReferenceLoop:
-    """Copy 0's continuous closed loop as scipy's callables: ``rhs`` (the controller in
-    every evaluation, holds and saturation counted) and ``margins`` (the event function:
-    the smallest normalized margin, bookkept in the monitor)."""
+    """Copy 0's continuous closed loop as scipy's callables.
+
+    ``rhs`` (the controller in every evaluation, holds and saturation counted) and
+    ``margins`` (the event function: the smallest normalized margin, bookkept in the
+    monitor).
+    """
 
     def __init__(self, sim, controller, options):
         scn = sim.scenario
@@ -181,8 +217,11 @@ class _ReferenceLoop:
         counts[Count.EXITED] = 1.0
 
     def samples(self, rec_t, rec_x):
-        """The recorded ``(t, x, u)``: unit quaternions for reporting (the integrator
-        itself does not project) and the saturated control at each sample."""
+        """The recorded ``(t, x, u)``.
+
+        Unit quaternions for reporting (the integrator itself does not project) and the
+        saturated control at each sample.
+        """
         ts = np.asarray(rec_t)
         xs = np.stack(rec_x)
         xs[..., 3:7] /= np.linalg.norm(xs[..., 3:7], axis=-1, keepdims=True)

@@ -47,27 +47,57 @@ SIMULATE_METHODS = (*METHODS, "solve_ivp")
 class Rollout:
     """A recorded closed-loop trajectory of one team (agent-major arrays, SI units).
 
-    ====================  ===============  ===================================================
-    attribute             shape            meaning
-    ====================  ===============  ===================================================
-    t                     (R,)             sample times [s] (every control period + the end)
-    p, v                  (R, N, 3)        positions [m], inertial velocities [m/s]
-    q, omega              (R, N, 3)        ZYX Euler angles [rad], body rates [rad/s]
-    u                     (R, N, 6)        generalized force (f [N], tau [N m]) applied
-    e_p, xi_p             (R, M)           squared-distance error [m^2], e_p / rho_p
-    e_q, xi_q             (R, M, 3)        wrapped orientation error [rad], e_q / rho_q
-    rho_p, rho_q          (R, M)           normalized distance / orientation envelopes
-    distance              (R, M)           edge lengths [m]
-    e_v, rho_v, xi_v      (R, N, 6)        PPC's velocity error, envelope, ratio
-    stats                 dict             counts from every physics step (see below)
-    exits                 list of dict     first exit of each envelope left: time, level
-                                           (p, q, v), edge or agent, margin reached
-    min_margin_p, _q      (M,)             smallest normalized margin over every step
-    min_margin_v          (N,)             same, PPC's velocity level
-    metrics               dict             summary (see :mod:`ppc_marl.rollout.metrics`)
-    ====================  ===============  ===================================================
+    R samples (every ``record_every`` control periods, and the end), N agents, M edges.
+    The distance envelope is ``(-C_col rho_p, C_con rho_p)`` (:attr:`lower_p`,
+    :attr:`upper_p`).
 
-    The distance envelope is ``(-C_col rho_p, C_con rho_p)`` (``lower_p``, ``upper_p``).
+    Parameters
+    ----------
+    scenario : Scenario
+        The team's scenario.
+    controller : str
+        The registered controller that acted.
+    method : str
+        The integration method (see :func:`simulate`).
+    seed : int or None
+        The episode's seed.
+    t : (R,) array
+        Sample times [s].
+    p, v : (R, N, 3) array
+        Positions [m], inertial velocities [m/s].
+    q, omega : (R, N, 3) array
+        ZYX Euler angles [rad], body rates [rad/s].
+    u : (R, N, 6) array
+        Generalized force applied (f [N], tau [N m]).
+    e_p : (R, M) array
+        Squared-distance error ``||p_l - p_m||^2 - d_des^2`` [m^2].
+    e_q : (R, M, 3) array
+        Wrapped orientation error [rad].
+    rho_p, rho_q : (R, M) array
+        The distance envelope's normalized value (its bounds are ``-C_col rho_p`` and
+        ``C_con rho_p``) and the orientation envelope [rad].
+    xi_p : (R, M) array
+        ``e_p / rho_p``.
+    xi_q : (R, M, 3) array
+        ``e_q / rho_q``.
+    distance : (R, M) array
+        Edge lengths [m].
+    e_v, rho_v, xi_v : (R, N, 6) array
+        PPC's velocity error, envelope and ratio.
+    stats : dict
+        Counts from every physics step (holds at a bound, saturation, violations,
+        collisions, divergence, integrator steps, first exit times).
+    min_margin_p, min_margin_q : (M,) array
+        Smallest normalized margin of each edge over every step.
+    min_margin_v : (N,) array
+        The same, PPC's velocity level.
+    exits : list of dict
+        First exit of each envelope left: ``time``, ``level`` (p, q, v), ``edge`` or
+        ``agent``, ``margin`` reached.
+    plant : array, optional
+        The team parameters drawn for the episode (N, PLANT.width).
+    metrics : dict
+        Summary (see :mod:`ppc_marl.rollout.metrics`).
     """
 
     scenario: Scenario
@@ -114,7 +144,17 @@ class Rollout:
         return len(self.t)
 
     def to_csv(self, path) -> None:
-        """Write the trajectory as CSV: one row per sample, named columns."""
+        """Write the trajectory as CSV: one row per sample, named columns.
+
+        Columns: ``t``; per agent ``p``, ``q``, ``v``, ``omega``, ``u`` and ``e_v``
+        (``p_0_x``, ``q_0_phi``, ``u_0_fx``, ...); per edge ``e_p``, ``rho_p``,
+        ``dist``, ``e_q`` (3) and ``rho_q``. Values with 9 significant digits.
+
+        Parameters
+        ----------
+        path : str or Path
+            The file written (replaced if it exists).
+        """
         n, m = self.scenario.n_agents, self.scenario.n_edges
         cols = [self.t[:, None]]
         names = ["t"]
@@ -329,6 +369,30 @@ def simulate(
         scipy's method for ``"solve_ivp"``.
     stop_on_exit : bool
         ``"continuous"`` and ``"solve_ivp"``: end the run when an envelope is left.
+
+    Returns
+    -------
+    Rollout
+        The recorded trajectory, its stats, exits and :attr:`~Rollout.metrics`
+        (:func:`~ppc_marl.rollout.metrics.rollout_metrics`; with ``rtol``/``atol`` for
+        the adaptive methods).
+
+    Raises
+    ------
+    TypeError
+        If ``scenario`` is not a Scenario, a name or a path.
+    ValueError
+        If ``method`` or ``controller`` is unknown, the scenario or ``initial`` is
+        invalid, or ``duration``/``record_every`` is out of range.
+    RuntimeError
+        If ``solve_ivp`` fails.
+
+    Examples
+    --------
+    >>> from ppc_marl import simulate
+    >>> roll = simulate("default", controller="ppc", seed=0, duration=0.1, method="zoh")
+    >>> roll.p.shape == (roll.n_samples, roll.scenario.n_agents, 3)
+    True
     """
     scn = load_scenario(scenario) if isinstance(scenario, str) else scenario
     if not isinstance(scn, Scenario):

@@ -51,8 +51,14 @@ class TeamSimulator:
     Parameters
     ----------
     scenario : Scenario
+        A validated scenario.
     n_copies : int
-        Number of independent copies B.
+        Number of independent copies B, at least 1.
+
+    Raises
+    ------
+    ValueError
+        If ``n_copies`` is a bool or below 1.
     """
 
     def __init__(self, scenario: Scenario, n_copies: int = 1):
@@ -87,6 +93,7 @@ class TeamSimulator:
 
     @property
     def gust(self) -> np.ndarray:
+        """The gust held in the current control period (B, N, 6) [N, N m]."""
         return self.batch.state.gust
 
     @property
@@ -96,22 +103,27 @@ class TeamSimulator:
 
     @property
     def min_mp(self) -> np.ndarray:
+        """Smallest normalized distance margin of each edge so far (B, M)."""
         return self.batch.monitor.edge[..., ME_MIN_MP]
 
     @property
     def min_mq(self) -> np.ndarray:
+        """Smallest normalized orientation margin of each edge so far (B, M)."""
         return self.batch.monitor.edge[..., ME_MIN_MQ]
 
     @property
     def min_mv(self) -> np.ndarray:
+        """Smallest normalized margin of the controller's own envelope per agent (B, N)."""
         return self.batch.monitor.agent[..., MA_MIN_MV]
 
     @property
     def min_d2(self) -> np.ndarray:
+        """Smallest squared length of each edge so far (B, M) [m^2]."""
         return self.batch.monitor.edge[..., ME_MIN_D2]
 
     @property
     def max_d2(self) -> np.ndarray:
+        """Largest squared length of each edge so far (B, M) [m^2]."""
         return self.batch.monitor.edge[..., ME_MAX_D2]
 
     @property
@@ -123,8 +135,19 @@ class TeamSimulator:
         ]
 
     def memory(self, controller: str) -> np.ndarray | None:
-        """A controller's per-agent memory (B, N, width) (PPC: ``rho_v(0)``), or None
-        when it has not run on this batch."""
+        """A controller's per-agent memory (PPC: ``rho_v(0)``), or None.
+
+        Parameters
+        ----------
+        controller : str
+            A registered controller's name.
+
+        Returns
+        -------
+        (B, N, width) float array or None
+            The memory of the law (not a copy), or None when the controller has not run
+            on this batch.
+        """
         law = self._laws.get(controller)
         return None if law is None else law.mem
 
@@ -136,9 +159,25 @@ class TeamSimulator:
         streams: np.ndarray | None = None,
         initial: InitialState | list[InitialState] | None = None,
     ) -> None:
-        """Start an episode in every copy: copy ``b`` from ``np.random.default_rng(seeds[b])``
-        (default ``seeds = range(B)``) or from ``streams[b]``; ``initial`` (one state for
-        every copy, or one per copy, validated) replaces the scenario's own formation."""
+        """Start an episode in every copy.
+
+        Parameters
+        ----------
+        seeds : sequence of int, optional
+            Copy ``b`` draws from ``np.random.default_rng(seeds[b])``; default
+            ``range(B)``.
+        streams : (B, STATE_SIZE) uint64 array, optional
+            Generator states to continue instead (they win over ``seeds``).
+        initial : InitialState or list of InitialState, optional
+            One state for every copy, or one per copy (validated); replaces the
+            scenario's own formation.
+
+        Raises
+        ------
+        ValueError
+            If there is not one seed or one initial state per copy, an initial state
+            violates a t = 0 condition, or a valid formation could not be sampled.
+        """
         b = self.n_copies
         if streams is not None:
             self.batch.state.stream[:] = np.asarray(streams, dtype=np.uint64).reshape(b, -1)
@@ -166,7 +205,29 @@ class TeamSimulator:
 
     # ------------------------------------------------------------------ stepping
     def law(self, controller: str, options: dict | None = None) -> Law:
-        """The compiled law of ``controller`` for this batch (memory kept per episode)."""
+        """The compiled law of ``controller`` for this batch (memory kept per episode).
+
+        Parameters
+        ----------
+        controller : str
+            A registered controller's name.
+        options : dict, optional
+            The controller's options; given, the parameters are packed again and the
+            memory is cleared.
+
+        Returns
+        -------
+        Law
+            ``(params, mem)``, ``mem`` of shape (B, N, ``mem_width``) (NaN until the law
+            initializes it).
+
+        Raises
+        ------
+        ValueError
+            If ``controller`` is not registered.
+        TypeError
+            If an option is unknown.
+        """
         ctrl = get_controller(controller)
         if controller not in self._laws or options:
             params = ctrl.pack(self.scenario, **(options or {}))
@@ -190,10 +251,39 @@ class TeamSimulator:
     ) -> Recording:
         """Run ``n_periods`` control periods of every copy in place with ``controller``.
 
-        Returns the recording: every ``record_every``-th period start plus the final state
-        (or, after an envelope exit ended a ``"continuous"`` run, the last state before it),
-        shapes (R, B, N, NX), (R, B, N, 6) and times (R, B), R = ceil(n_periods /
-        record_every) + 1 (rows a copy did not reach are NaN).
+        Parameters
+        ----------
+        n_periods : int
+            Control periods to run.
+        controller : str
+            A registered controller's name.
+        method : {"zoh", "rk4", "continuous"}
+            The controller once per control period, held over K RK4 steps
+            (``"zoh"``); fixed-step RK4 at ``dt`` with the controller at every stage
+            (``"rk4"``); or Dormand-Prince 5(4) with error control, the controller in
+            continuous time (``"continuous"``).
+        record_every : int
+            Record every ``record_every``-th period start (0: no recording).
+        options : dict, optional
+            The controller's options.
+        rtol, atol, h_min : float
+            The adaptive method's tolerances and smallest step [s].
+        stop_on_exit : bool
+            The adaptive method ends a copy's run at an envelope exit.
+
+        Returns
+        -------
+        Recording
+            Every ``record_every``-th period start plus the final state (or, after an
+            envelope exit ended a ``"continuous"`` run, the last state before it), shapes
+            (R, B, N, NX), (R, B, N, 6) and times (R, B), R = ceil(n_periods /
+            record_every) + 1 (rows a copy did not reach are NaN); empty with
+            ``record_every=0``.
+
+        Raises
+        ------
+        ValueError
+            If ``method`` or ``controller`` is unknown.
         """
         if method not in METHODS:
             raise ValueError(f"method must be one of {tuple(METHODS)}, got {method!r}")
@@ -228,6 +318,18 @@ class TeamSimulator:
         return rec
 
     def stats(self, b: int = 0) -> dict:
-        """Copy ``b``'s event counts by name (``Count``), as Python numbers."""
+        """Copy ``b``'s event counts by name (``Count``), as Python numbers.
+
+        Parameters
+        ----------
+        b : int
+            Copy index.
+
+        Returns
+        -------
+        dict of str to int or float
+            ``Count``'s names in lower case; ``u2`` (the integral of ``|u|^2``) is a
+            float, the others are ints.
+        """
         c = self.counts[b]
         return {k.name.lower(): (float(c[k]) if k == Count.U2 else int(c[k])) for k in Count}
