@@ -10,6 +10,7 @@ Prints one line per module; exit status 0 (a report, not a gate).
 
 from __future__ import annotations
 
+import enum
 import importlib
 import inspect
 import re
@@ -57,6 +58,8 @@ def _missing(result: dict, obj) -> list[str]:
     codes = {code for code, _ in result["errors"]}
     if "GL08" in codes:
         return ["docstring"]
+    if inspect.isclass(obj) and issubclass(obj, enum.Enum):
+        return []  # an Enum's "constructor" is the member lookup, not called by its users
     doc = obj.__doc__ or ""
     missing = []
     if "PR01" in codes:
@@ -72,11 +75,13 @@ def _raises(obj) -> bool:
     """Whether the body raises: a function's own, a class's constructor's.
 
     A class's docstring documents its constructor (``__init__``, ``__new__`` or a
-    dataclass's ``__post_init__``), so only those count there; each method's raises
-    belong in that method's docstring.
+    dataclass's ``__post_init__``, its own or inherited from a class of this package),
+    so only those count there; each method's raises belong in that method's docstring.
     """
     if inspect.isclass(obj):
-        parts = [vars(obj).get(k) for k in ("__new__", "__init__", "__post_init__")]
+        names = ("__new__", "__init__", "__post_init__")
+        parts = [getattr(obj, k, None) for k in names]
+        parts = [f for f in parts if (getattr(f, "__module__", None) or "").startswith("ppc_marl")]
         return any(_raises(f) for f in parts if inspect.isfunction(f))
     try:
         source = inspect.getsource(obj)

@@ -8,18 +8,18 @@ training scenario with the env's default options. The seeds start at
 :data:`CURVE_SEED`, away from the evaluation's 0-99 and the guarantee map's 10 000+, so
 a curve never selects on the episodes the final table reports. One row per point:
 
-================  ============================================================
-column            meaning
-================  ============================================================
-``agent_steps``   agent-steps trained so far (SB3's ``num_timesteps``)
-``wall_s``        wall time since the run started [s] (judging excluded)
-``held``          fraction of the episodes in which every envelope held
-``cost``          mean cost per episode (team mean, summed over steps)
-``cost_free``     fraction of episodes without any cost
-``return``        mean return (team-mean reward, summed over steps)
-``final_dist_err`` mean final distance error [m]
-``extra``         the algorithm's own scalar, if any (PPO-Lagrangian: its multiplier)
-================  ============================================================
+==================  ===================================================================
+column              meaning
+==================  ===================================================================
+``agent_steps``     agent-steps trained so far (SB3's ``num_timesteps``)
+``wall_s``          wall time since the run started [s] (judging excluded)
+``held``            fraction of the episodes in which every envelope held
+``cost``            mean cost per episode (team mean, summed over steps)
+``cost_free``       fraction of episodes without any cost
+``return``          mean return (team-mean reward, summed over steps)
+``final_dist_err``  mean final distance error [m]
+``extra``           the algorithm's own scalar, if any (PPO-Lagrangian: its multiplier)
+==================  ===================================================================
 """
 
 from __future__ import annotations
@@ -82,8 +82,9 @@ class CurveWriter:
         ----------
         agent_steps : int
             Agent-steps trained so far.
-        act : callable
-            A batched ``act(rows) -> actions`` (see :func:`ppc_marl.evaluate`).
+        act : callable or str
+            What :func:`ppc_marl.evaluate` judges (``batched=True``): a batched
+            ``act(rows) -> actions``, or a policy spec such as a run folder.
         extra : float
             The algorithm's own scalar (NaN: none).
 

@@ -1,2 +1,4 @@
-"""Everything that imports stable-baselines3 or torch: the SB3 VecEnv, the residual
-wrapper, the training of the baselines."""
+"""Everything that imports stable-baselines3 or torch.
+
+The SB3 VecEnv, the residual wrapper, the training of the baselines.
+"""

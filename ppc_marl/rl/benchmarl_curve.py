@@ -1,5 +1,8 @@
-"""The learning curve of a BenchMARL run (a module of its own: BenchMARL pickles its
-callbacks, so the class must be importable by name; importing this imports BenchMARL)."""
+"""The learning curve of a BenchMARL run.
+
+A module of its own: BenchMARL pickles its callbacks, so the class must be importable by
+name; importing this imports BenchMARL.
+"""
 
 from __future__ import annotations
 
@@ -16,11 +19,22 @@ __all__ = ["LearningCurve"]
 
 
 class LearningCurve(Callback):
-    """Judge the actor into ``folder/learning_curve.csv`` (and keep it as
-    ``folder/actor.npz``) before the first batch, then before a batch whenever ``every``
-    more agent-steps have been collected.
+    """Judge the actor into ``folder/learning_curve.csv`` every ``every`` agent-steps.
 
-    Agent-steps are frames times ``n_agents`` (a frame is one step of one copy).
+    The actor is judged (and kept as ``folder/actor.npz``) before the first batch, then
+    before a batch whenever ``every`` more agent-steps have been collected. Agent-steps
+    are frames times ``n_agents`` (a frame is one step of one copy).
+
+    Parameters
+    ----------
+    folder : Path
+        The run's folder.
+    scenario : str
+        The training scenario, judged with the env's default options.
+    n_agents : int
+        Agents per team.
+    every : int
+        Agent-steps between points (at least 1).
     """
 
     def __init__(self, folder: Path, scenario: str, n_agents: int, every: int):
@@ -32,6 +46,13 @@ class LearningCurve(Callback):
         self.next = 0
 
     def on_batch_collected(self, batch) -> None:
+        """BenchMARL Callback: judge if a point is due, then count the batch's frames.
+
+        Parameters
+        ----------
+        batch : tensordict.TensorDict
+            The collected batch; its ``batch_size.numel()`` frames are counted.
+        """
         steps = self.frames * self.n_agents
         if steps >= self.next:
             self.judge(steps)
@@ -39,9 +60,17 @@ class LearningCurve(Callback):
         self.frames += int(batch.batch_size.numel())
 
     def judge(self, steps: int) -> None:
-        """Keep the actor as ``folder/actor.npz`` (a run stopped early still leaves its
-        last one) and judge that folder, as ``ppc-marl evaluate --policy`` would: an
-        actor with fewer neighbour slots than the env's default reads its first ones."""
+        """Keep the actor as ``folder/actor.npz`` and judge that folder.
+
+        A run stopped early still leaves its last actor. The folder is judged as
+        ``ppc-marl evaluate --policy`` would: an actor with fewer neighbour slots than
+        the env's default reads its first ones.
+
+        Parameters
+        ----------
+        steps : int
+            Agent-steps collected so far (the row's ``agent_steps``).
+        """
         folder = self.writer.path.parent
         np.savez(folder / ACTOR_FILE, **actor_weights(self.experiment.policy))
         self.writer.write(steps, str(folder))

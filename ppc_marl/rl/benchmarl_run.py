@@ -1,5 +1,6 @@
-"""Train MAPPO or IPPO with BenchMARL on the formation task (or, for a side-by-side
-comparison, on VMAS ``navigation`` with the same settings).
+"""Train MAPPO or IPPO with BenchMARL on the formation task.
+
+Or, for a side-by-side comparison, on VMAS ``navigation`` with the same settings.
 
 ``python baselines/benchmarl_mappo.py --max-frames N --out DIR [--algorithm mappo|ippo]``
 writes BenchMARL's own experiment folder (CSV logs with ``collection/agents/info/cost``,
@@ -46,6 +47,24 @@ def actor_weights(policy) -> dict:
     order; the hidden activation is tanh (BenchMARL's MLP default), the last layer's
     first 6 outputs are the TanhNormal's ``loc``, and the deterministic action
     (BenchMARL's ``ExplorationType.DETERMINISTIC``) is ``tanh(loc)`` on ``[-1, 1]``.
+
+    Parameters
+    ----------
+    policy : torch.nn.Module
+        BenchMARL's policy (``experiment.policy``); its ``mlp.params.K.weight/bias``
+        entries are read (with one parameter set per agent, the first: shared ones are
+        identical).
+
+    Returns
+    -------
+    dict of str to float32 array
+        ``w0, b0, w1, b1, ...`` (:func:`~ppc_marl.evaluation.policy_spec.numpy_actor`
+        reads them).
+
+    Raises
+    ------
+    ValueError
+        If the policy has no MLP layers.
     """
     import re
 
@@ -68,8 +87,23 @@ def actor_weights(policy) -> dict:
 
 
 def export_actor(policy, folder: str | Path, meta: dict) -> Path:
-    """Write ``folder/actor.npz`` (:func:`actor_weights`) and ``folder/config.yaml``
-    (``meta`` plus ``algo``, ``activation`` and ``head``); returns the folder."""
+    """Write ``folder/actor.npz`` (:func:`actor_weights`) and ``folder/config.yaml``.
+
+    Parameters
+    ----------
+    policy : torch.nn.Module
+        BenchMARL's policy.
+    folder : str or Path
+        Made if missing.
+    meta : dict
+        Written to ``config.yaml`` with ``activation: tanh`` and
+        ``head: tanh_normal_loc`` (the judge reads ``name`` and ``algo``).
+
+    Returns
+    -------
+    Path
+        ``folder``.
+    """
     import numpy as np
     import yaml
 
@@ -105,6 +139,38 @@ def run_benchmarl(
     only). ``hyper``: overrides of BenchMARL's algorithm config (e.g.
     ``{"entropy_coef": 0.0}``) and of its experiment config (keys ``experiment.NAME``,
     e.g. ``{"experiment.on_policy_n_minibatch_iters": 10}``).
+
+    Parameters
+    ----------
+    max_frames : int
+        Frames (env steps of one copy) of the run.
+    out : str or Path
+        Folder for BenchMARL's experiment folder (made if missing).
+    algorithm : {"mappo", "ippo"}
+        BenchMARL's algorithm.
+    task : {"formation", "vmas_navigation"}
+        The formation task, or VMAS ``navigation`` with 4 agents.
+    scenario : str, optional
+        The formation task's scenario (default: the task config's).
+    n_slots : int, optional
+        Neighbour slots per observation (formation task).
+    envs_per_worker : int
+        Vectorized copies per collector.
+    frames_per_batch : int, optional
+        Frames per training iteration.
+    seed : int
+        BenchMARL's seed.
+    export : str or Path, optional
+        Folder for the trained actor and the learning curve (formation task).
+    hyper : dict, optional
+        Overrides of the algorithm and experiment configs.
+
+    Returns
+    -------
+    dict
+        ``experiment`` (BenchMARL's ``Experiment``), ``folder`` (its folder, str),
+        ``frames``, ``seconds`` (wall time, training and judging) and
+        ``frames_per_second``.
 
     Raises
     ------
@@ -173,8 +239,10 @@ def _check_task_options(task: str, **given) -> None:
 
 
 def _frames_per_batch(max_frames: int, frames_per_batch: int | None) -> int:
-    """The batch: as given (at most ``max_frames``), else the smaller of ``max_frames`` and
-    :data:`FRAMES_PER_BATCH`, said on stdout."""
+    """The batch: as given (at most ``max_frames``), else a default said on stdout.
+
+    The default is the smaller of ``max_frames`` and :data:`FRAMES_PER_BATCH`.
+    """
     if frames_per_batch is None:
         frames_per_batch = min(int(max_frames), FRAMES_PER_BATCH)
         if frames_per_batch < FRAMES_PER_BATCH:
@@ -191,8 +259,10 @@ def _frames_per_batch(max_frames: int, frames_per_batch: int | None) -> int:
 
 
 def _experiment_config(max_frames: int, envs_per_worker: int, frames_per_batch: int, out: Path):
-    """BenchMARL's experiment config of this run: CSV logs in ``out``, no evaluation or
-    rendering, a checkpoint at the end."""
+    """BenchMARL's experiment config of this run.
+
+    CSV logs in ``out``, no evaluation or rendering, a checkpoint at the end.
+    """
     from benchmarl.experiment import ExperimentConfig
 
     config = ExperimentConfig.get_from_yaml()
@@ -208,8 +278,10 @@ def _experiment_config(max_frames: int, envs_per_worker: int, frames_per_batch: 
 
 
 def _apply_hyper(config, algo_config, hyper: dict) -> None:
-    """Set ``hyper``'s settings: ``experiment.NAME`` on ``config``, the rest on
-    ``algo_config``; an unknown name raises ``ValueError``."""
+    """Set ``hyper``'s settings on the two configs; an unknown name raises ``ValueError``.
+
+    ``experiment.NAME`` goes on ``config``, the rest on ``algo_config``.
+    """
     for key, value in hyper.items():
         target, name = (config, key[11:]) if key.startswith("experiment.") else (algo_config, key)
         if not hasattr(target, name):
@@ -265,6 +337,19 @@ def _export_run(experiment, curve: _Export, export: Path, run: dict, hyper: dict
 
 
 def main(argv=None) -> int:
+    """The command line of ``baselines/benchmarl_mappo.py`` (``--help`` lists it).
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments (default: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        0 after a run (a bad argument, a missing extra or an invalid setting exits
+        with argparse's status 2).
+    """
     p = argparse.ArgumentParser(prog="benchmarl_mappo", description=__doc__.splitlines()[0])
     p.add_argument("--max-frames", type=int, required=True, help="frames (env steps) in all")
     p.add_argument("--out", required=True, help="folder for BenchMARL's experiment folder")

@@ -1,5 +1,8 @@
-"""The learning curve of an SB3 run: :class:`~ppc_marl.evaluation.curves.CurveWriter`
-called from a callback every ``every`` agent-steps, at the start and at the end."""
+"""The learning curve of an SB3 run, written from a callback.
+
+:class:`~ppc_marl.evaluation.curves.CurveWriter` called from a callback every ``every``
+agent-steps, at the start and at the end.
+"""
 
 from __future__ import annotations
 
@@ -14,6 +17,24 @@ def curve_callback(writer: CurveWriter, every: int, actor: Callable, extra=None)
     """An SB3 callback: ``writer.write`` every ``every`` agent-steps, at the start and end.
 
     ``actor(model)`` returns the model's batched act; ``extra()`` the extra column.
+    An on-policy model (one with ``n_steps``) is judged as a rollout starts, an
+    off-policy one on any step; both once more at the end if they trained since.
+
+    Parameters
+    ----------
+    writer : CurveWriter
+        Judges and appends the rows.
+    every : int
+        Agent-steps (the model's ``num_timesteps``) between points.
+    actor : callable
+        ``actor(model)``: the model's batched ``act(rows) -> actions``.
+    extra : callable, optional
+        ``extra()``: the algorithm's own scalar for the ``extra`` column (NaN without).
+
+    Returns
+    -------
+    stable_baselines3.common.callbacks.BaseCallback
+        The callback, for ``model.learn(callback=...)``.
     """
     from stable_baselines3.common.callbacks import BaseCallback
 

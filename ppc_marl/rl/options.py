@@ -1,5 +1,7 @@
-"""The command line of training, shared by ``ppc-marl train`` and ``baselines/train.py``
-(importing this module imports neither stable-baselines3 nor torch)."""
+"""The command line of training, shared by ``ppc-marl train`` and ``baselines/train.py``.
+
+Importing this module imports neither stable-baselines3 nor torch.
+"""
 
 from __future__ import annotations
 
@@ -18,7 +20,20 @@ def _timesteps(text: str) -> int:
 
 
 def add_train_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """The training arguments on parser ``p``."""
+    """The training arguments on parser ``p``.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+        The parser to add to: the positional ``algo`` (one of :data:`ALGOS`) and
+        ``--scenario``, ``--name``, ``--seed``, ``--timesteps``, ``--runs``,
+        ``--configs``, ``--resume``, ``--overwrite``, ``--no-progress`` and ``--net``.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        ``p`` itself.
+    """
     p.add_argument("algo", choices=ALGOS, help="the baseline to train")
     p.add_argument(
         "--scenario", default="default", help="scenario name or .toml path (default: %(default)s)"
