@@ -83,8 +83,10 @@ def _mpe2_stepper():
 
 
 def _batch_stepper(copies: int, policy: str = "random", terminate: bool = True):
-    """FormationBatchEnv ``default``, fixed uniform random actions (or PPC acting from the
-    observations): ``copies * 4`` agent-steps per call."""
+    """FormationBatchEnv ``default``: ``copies * 4`` agent-steps per call.
+
+    Fixed uniform random actions, or PPC acting from the observations.
+    """
     import ppc_marl
 
     kw = {} if terminate else {"terminate_on": ()}
@@ -100,8 +102,10 @@ def _batch_stepper(copies: int, policy: str = "random", terminate: bool = True):
 
 
 def _vmas_stepper(copies: int):
-    """VMAS ``navigation``, 4 agents, CPU, fixed uniform random actions: ``copies * 4``
-    agent-steps per call."""
+    """VMAS ``navigation``, 4 agents, CPU: ``copies * 4`` agent-steps per call.
+
+    Fixed uniform random actions.
+    """
     try:
         import torch
         import vmas
@@ -118,10 +122,12 @@ def _vmas_stepper(copies: int):
 
 
 def _torchrl_stepper(copies: int, which: str = "ours", terminate: bool = True):
-    """A TorchRL env of ``copies`` teams of 4 stepped as a collector does
-    (``step_and_maybe_reset``) with fixed uniform random actions: ours
+    """A TorchRL env of ``copies`` teams of 4 stepped as a collector does.
+
+    ``step_and_maybe_reset`` with fixed uniform random actions: ours
     (:class:`~ppc_marl.FormationTorchRLEnv` on ``default``) or TorchRL's ``VmasEnv``
-    ``navigation`` on the CPU."""
+    ``navigation`` on the CPU.
+    """
     try:
         import torch
 
@@ -166,9 +172,11 @@ STEPPERS = {
 
 
 def serve(name: str, *args) -> None:
-    """A benchmark child: build ``STEPPERS[name](*args)``, warm it, print ``ready`` (or
-    ``missing``), then for every ``go SECONDS`` line on stdin step for that long and print
-    the rate (units per second)."""
+    """A benchmark child: build ``STEPPERS[name](*args)``, then step it on request.
+
+    It warms the stepper, prints ``ready`` (or ``missing``), then for every ``go SECONDS``
+    line on stdin steps for that long and prints the rate (units per second).
+    """
     made = STEPPERS[name](*args)
     if made is None:
         print("missing", flush=True)
@@ -212,9 +220,11 @@ def _burst(proc, seconds: float) -> float:
 
 
 def _side_by_side(ours: tuple, theirs: tuple | None, pairs: int, burst: float) -> dict:
-    """Both sides in fresh processes, alive together and taking turns (ABBA order) in
+    """Both sides in fresh processes, alive together and taking turns (ABBA order).
+
     ``pairs`` bursts of ``burst`` seconds each, so that both see the same phases of a
-    shared host. Medians of each side's rates and of the per-pair ratios."""
+    shared host. Medians of each side's rates and of the per-pair ratios.
+    """
     procs = [_spawn(*ours), _spawn(*theirs) if theirs else None]
     rates: list[list[float]] = [[], []]
     try:
@@ -243,9 +253,11 @@ def _side_by_side(ours: tuple, theirs: tuple | None, pairs: int, burst: float) -
 
 
 def judge_overhead(copies: int, cycles: int) -> dict:
-    """``evaluate`` against a bare ``FormationBatchEnv.step`` loop, same copies, same
-    batched policy (PPC from the observations), the policy's calls timed and left out of
-    both: seconds per step of each, and their ratio."""
+    """``evaluate`` against a bare ``FormationBatchEnv.step`` loop: seconds per step.
+
+    Same copies, same batched policy (PPC from the observations), the policy's calls
+    timed and left out of both: seconds per step of each, and their ratio.
+    """
     import ppc_marl
 
     def timed(policy):
@@ -314,10 +326,13 @@ def paper_run(method: str, rtol: float | None = None, atol: float | None = None)
 
 
 def first_use(what: str, t0: float | None = None) -> dict:
-    """Import to the first PPC-driven ParallelEnv step, or to the first batched step of
-    1024 copies, or to a first short ``simulate()``: seconds since ``t0`` (the child's
+    """Seconds from import to a first use (``what``), in a fresh child.
+
+    The first PPC-driven ParallelEnv step, or the first batched step of 1024 copies, or
+    a first short ``simulate()``: seconds since ``t0`` (the child's
     ``time.perf_counter()`` before it imported anything; default: now), whether kernels
-    compiled ahead of time were used, and the seconds numba compiled for."""
+    compiled ahead of time were used, and the seconds numba compiled for.
+    """
     t0 = time.perf_counter() if t0 is None else t0
     import ppc_marl
 
@@ -345,9 +360,11 @@ def first_use(what: str, t0: float | None = None) -> dict:
 
 
 def prepare_kernels() -> bool:
-    """Have the batched env's parallel step compiled (or loaded) before anything is timed:
-    with kernels compiled ahead of time, a process with an empty cache steps on one core
-    while a helper compiles it. True when the parallel step is in use afterwards."""
+    """Have the batched env's parallel step compiled (or loaded) before anything is timed.
+
+    With kernels compiled ahead of time, a process with an empty cache steps on one core
+    while a helper compiles it. True when the parallel step is in use afterwards.
+    """
     import ppc_marl
 
     from .environments.engine import PARALLEL_MIN_COPIES
@@ -369,8 +386,11 @@ def peak_rss_mb(code: str) -> float:
 
 
 def _child(fn: str, *args, env: dict | None = None, timed: bool = False):
-    """Run ``fn(*args)`` of this module in a fresh process; its JSON result. ``timed``:
-    pass the child's ``time.perf_counter()`` from before its first import, last."""
+    """Run ``fn(*args)`` of this module in a fresh process; its JSON result.
+
+    ``timed``: pass the child's ``time.perf_counter()`` from before its first import,
+    last.
+    """
     start = "import time; t0 = time.perf_counter(); " if timed else ""
     call = f"{fn}(*{args!r}, t0)" if timed else f"{fn}(*{args!r})"
     code = f"{start}import json; from ppc_marl.bench import {fn}; print(json.dumps({call}))"
@@ -391,9 +411,23 @@ def run_bench(
 ) -> dict:
     """Run the benchmarks, print a table and write JSON to ``out`` (None: don't write).
 
-    ``benchmarl``: also BenchMARL MAPPO on this env and on VMAS ``navigation`` with the
-    same settings, two runs a side in ABBA order (about 4 minutes each at the full
-    settings).
+    Parameters
+    ----------
+    out : str or Path or None
+        The JSON file written (its folder made); None writes none.
+    quick : bool
+        Fewer bursts (6 a side, not 20) and 256 copies instead of 1024.
+    benchmarl : bool
+        Also BenchMARL MAPPO on this env and on VMAS ``navigation`` with the same
+        settings, two runs a side in ABBA order (about 4 minutes each at the full
+        settings).
+
+    Returns
+    -------
+    dict
+        Every measurement: the command, the machine, first use, the continuous-time
+        run, the envs against their peers, the judge's overhead, scaling and memory
+        (and BenchMARL's frames per second).
     """
     pairs = 6 if quick else 20  # bursts per side, taking turns
     burst = 0.5
@@ -567,11 +601,13 @@ def _benchmarl_run(task: str, frames: int, per_batch: int, envs: int) -> dict | 
 
 
 def _benchmarl_rows(res: dict, rows: list, quick: bool) -> None:
-    """BenchMARL MAPPO frames/s, training included, on this env and on VMAS navigation
-    (4 agents) with the same settings, each run in a fresh process (our kernels loaded
+    """BenchMARL MAPPO frames/s, training included, on this env and on VMAS navigation.
+
+    4 agents with the same settings, each run in a fresh process (our kernels loaded
     from the cache, not compiled, in the timed run). Two runs a side in ABBA order (this
     env, VMAS, VMAS, this env): a run takes minutes, and the host's speed drifts over
-    that time by more than the difference measured."""
+    that time by more than the difference measured.
+    """
     frames, per_batch, envs = (12_000, 6_000, 60) if quick else (120_000, 60_000, 600)
     got: dict = {"formation": [], "vmas_navigation": []}
     for task in ("formation", "vmas_navigation", "vmas_navigation", "formation"):

@@ -51,6 +51,12 @@ def layout_for_size(size: int, observe_position: bool | None = None) -> Observat
         Whether the own fields include the absolute position; inferred when None (the
         two own sizes differ by 3, which ``SLOT_SIZE`` does not divide).
 
+    Returns
+    -------
+    ObservationLayout
+        ``n_slots = (size - own_size) / SLOT_SIZE``; without the position first when
+        inferred.
+
     Raises
     ------
     ValueError
@@ -90,10 +96,15 @@ class GraphNet(nn.Module):
     activation : type of nn.Module
         Hidden activation (default ``nn.Tanh``).
 
-    Shapes
+    Raises
     ------
-    ``forward(obs)``: ``obs`` (..., own_size + n_slots * SLOT_SIZE) float, any
-    ``n_slots >= 1``; returns (..., features_dim).
+    ValueError
+        If ``hidden`` or ``features_dim`` is not an integer >= 1.
+
+    Notes
+    -----
+    Shapes: ``forward(obs)`` takes ``obs`` (..., own_size + n_slots * SLOT_SIZE) float,
+    any ``n_slots >= 1``, and returns (..., features_dim).
     """
 
     def __init__(
@@ -119,6 +130,24 @@ class GraphNet(nn.Module):
         self.register_buffer("_slot_columns", torch.nonzero(keep).flatten(), persistent=False)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """Features of each observation: messages per slot, aggregated, then the head.
+
+        Parameters
+        ----------
+        obs : torch.Tensor, shape (..., own_size + n_slots * SLOT_SIZE)
+            Observations of any ``n_slots >= 1``; slots with ``mask = 0`` are ignored.
+
+        Returns
+        -------
+        torch.Tensor, shape (..., features_dim)
+            The head of the own fields with the attention-, max- and sum-aggregated
+            messages (zeros for an agent without a present slot).
+
+        Raises
+        ------
+        ValueError
+            If the width is not ``own_size + n_slots * SLOT_SIZE``.
+        """
         rest = obs.shape[-1] - self.own_size
         if rest < SLOT_SIZE or rest % SLOT_SIZE:
             raise ValueError(
@@ -164,6 +193,11 @@ class GraphFeaturesExtractor(BaseFeaturesExtractor):
         As :class:`GraphNet` (defaults 64, 64).
     observe_position : bool, optional
         As :func:`layout_for_size` (inferred when None).
+
+    Raises
+    ------
+    ValueError
+        If the space is not flat, or no observation layout has its length.
     """
 
     def __init__(
@@ -182,6 +216,18 @@ class GraphFeaturesExtractor(BaseFeaturesExtractor):
         self.net = GraphNet(layout.observe_position, hidden, features_dim)
 
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
+        """SB3 features extractor: :meth:`GraphNet.forward` of the observations.
+
+        Parameters
+        ----------
+        observations : torch.Tensor, shape (batch, size)
+            One agent's observations.
+
+        Returns
+        -------
+        torch.Tensor, shape (batch, features_dim)
+            Their features.
+        """
         return self.net(observations)
 
 
@@ -191,6 +237,20 @@ NETS = ("mlp", "graph")
 
 def graph_policy_kwargs(policy_kwargs: dict | None = None, **extractor) -> dict:
     """``policy_kwargs`` with the graph extractor (``extractor``: its keyword arguments).
+
+    Parameters
+    ----------
+    policy_kwargs : dict, optional
+        An SB3 model's ``policy_kwargs`` (not changed).
+    **extractor
+        ``hidden``, ``features_dim``, ``observe_position`` of
+        :class:`GraphFeaturesExtractor`.
+
+    Returns
+    -------
+    dict
+        A copy of ``policy_kwargs`` with ``features_extractor_class`` and
+        ``features_extractor_kwargs`` (``extractor`` merged over any given ones).
 
     Raises
     ------

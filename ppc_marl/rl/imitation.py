@@ -27,7 +27,24 @@ __all__ = ["DaggerSettings", "dagger", "TeamExpert"]
 
 @dataclass(frozen=True)
 class DaggerSettings:
-    """DAgger's hyperparameters (``baselines/configs/dagger.yaml``)."""
+    """DAgger's hyperparameters (``baselines/configs/dagger.yaml``).
+
+    Parameters
+    ----------
+    rollout_steps : int
+        Steps of the batched env per iteration.
+    expert_decay : float
+        In [0, 1]: the expert drives a copy with probability ``expert_decay **
+        iteration``.
+    gradient_steps : int
+        Adam steps per iteration.
+    batch_size : int
+        Rows per minibatch.
+    learning_rate, final_learning_rate : float
+        The learning rate of the first and of the last iteration (geometric in between).
+    max_rows : int
+        The dataset keeps about the newest ``max_rows`` rows (whole iterations).
+    """
 
     rollout_steps: int = 500
     expert_decay: float = 0.5
@@ -39,6 +56,24 @@ class DaggerSettings:
 
     @classmethod
     def from_dict(cls, d: dict) -> DaggerSettings:
+        """The settings of a config's ``dagger`` mapping, validated.
+
+        Parameters
+        ----------
+        d : dict
+            Field names and values (absent ones keep their defaults).
+
+        Returns
+        -------
+        DaggerSettings
+            The settings.
+
+        Raises
+        ------
+        ValueError
+            If a name is unknown, a count is below 1 or ``expert_decay`` is outside
+            [0, 1].
+        """
         known = cls.__dataclass_fields__
         bad = sorted(set(d) - set(known))
         if bad:
@@ -53,15 +88,38 @@ class DaggerSettings:
 
 
 class TeamExpert:
-    """PPC on the entries of a :class:`~ppc_marl.environments.teams.TeamBatchEnv`: one
-    :class:`~ppc_marl.policies.PPCPolicy` per copy, built on the env running the copy's
-    current team (its parameters and memory are per team). ``predict`` as SB3's."""
+    """PPC on the entries of a :class:`~ppc_marl.environments.teams.TeamBatchEnv`.
+
+    One :class:`~ppc_marl.policies.PPCPolicy` per copy, built on the env running the
+    copy's current team (its parameters and memory are per team). ``predict`` as SB3's.
+
+    Parameters
+    ----------
+    venv : TeamBatchEnv
+        The env whose entries the expert acts on.
+    """
 
     def __init__(self, venv):
         self.venv = venv
         self._policies: dict[int, tuple] = {}
 
     def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
+        """SB3-style: PPC's action on every entry, copy by copy.
+
+        Parameters
+        ----------
+        obs : (num_envs, size) array
+            The env's observations; rows ``offsets[c]:offsets[c + 1]`` are copy ``c``'s.
+        state, episode_start, deterministic
+            Ignored (SB3's signature).
+
+        Returns
+        -------
+        actions : (num_envs, 6) float32 array
+            PPC's normalized actions.
+        state : None
+            No recurrent state.
+        """
         from ..policies import PPCPolicy
 
         out = np.empty((obs.shape[0], 6), np.float32)
@@ -94,8 +152,15 @@ def dagger(model, venv, total_timesteps: int, settings: DaggerSettings, on_itera
     total_timesteps : int
         Agent-steps to collect (rows of the dataset, before the ``max_rows`` cap).
     settings : DaggerSettings
+        The hyperparameters.
     on_iteration : callable, optional
         ``on_iteration(model)`` after every fit (learning curves, progress).
+
+    Returns
+    -------
+    stable_baselines3.PPO
+        ``model``, trained; ``num_timesteps`` advanced by the rows collected
+        (whole iterations: at least ``total_timesteps``).
     """
     import torch
     from stable_baselines3.common.logger import configure

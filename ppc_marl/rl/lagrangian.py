@@ -1,5 +1,6 @@
-"""PPO-Lagrangian on the shared batched env: the safety cost against a limit, with a
-learned multiplier.
+"""PPO-Lagrangian on the shared batched env: the safety cost against a limit.
+
+The limit is held with a learned multiplier.
 
 The constrained problem is ``max J_r  s.t.  J_c <= d``, with ``J_c`` the expected cost
 per episode of one agent (``infos["cost"]``, summed over its steps) and ``d`` the
@@ -30,13 +31,19 @@ class LagrangianVecEnv(VecEnvWrapper):
 
     Parameters
     ----------
-    venv : SharedPolicyVecEnv (possibly inside VecMonitor, which then logs the true reward)
+    venv : SharedPolicyVecEnv
+        The env (possibly inside VecMonitor, which then logs the true reward).
     cost_limit : float
         ``d``: allowed cost per episode per agent (>= 0).
     lr_lambda : float
         Step size of the multiplier's ascent (> 0).
     lambda_init : float
         The multiplier at the start (>= 0).
+
+    Raises
+    ------
+    ValueError
+        If a value is not finite or below its bound (``lr_lambda`` must be > 0).
     """
 
     def __init__(self, venv, cost_limit=0.0, lr_lambda=0.05, lambda_init=0.0):
@@ -56,9 +63,31 @@ class LagrangianVecEnv(VecEnvWrapper):
         self._count = 0
 
     def reset(self):
+        """SB3 VecEnv.reset: the wrapped env's.
+
+        Returns
+        -------
+        ndarray, shape (num_envs, size)
+            The first observations.
+        """
         return self.venv.reset()
 
     def step_wait(self):
+        """SB3 VecEnv.step_wait: the wrapped env's step, its reward penalized by the cost.
+
+        The step's costs are added to the running sum of :meth:`episode_cost_estimate`.
+
+        Returns
+        -------
+        obs : ndarray, shape (num_envs, size)
+            The observations.
+        rewards : ndarray of float32, shape (num_envs,)
+            ``(r - lambda c) / (1 + lambda)`` with the current multiplier.
+        dones : ndarray of bool, shape (num_envs,)
+            As the wrapped env's.
+        infos : list of dict
+            As the wrapped env's.
+        """
         obs, rew, done, infos = self.venv.step_wait()
         cost = self._env.last_costs.reshape(-1)
         self._cost_sum += float(cost.sum())
@@ -67,13 +96,27 @@ class LagrangianVecEnv(VecEnvWrapper):
         return obs, ((rew - lam * cost) / (1.0 + lam)).astype(np.float32), done, infos
 
     def episode_cost_estimate(self) -> float:
-        """``J_c_hat`` since the last update: mean cost per agent-step times ``max_cycles``."""
+        """``J_c_hat`` since the last update: mean cost per agent-step times ``max_cycles``.
+
+        Returns
+        -------
+        float
+            The estimated cost per episode per agent; 0 before any step.
+        """
         if self._count == 0:
             return 0.0
         return self._cost_sum / self._count * self._env.max_cycles
 
     def update_multiplier(self) -> float:
-        """One projected ascent step on ``lambda``; returns the ``J_c_hat`` it used."""
+        """One projected ascent step on ``lambda``; returns the ``J_c_hat`` it used.
+
+        ``lambda <- max(0, lambda + lr_lambda * (J_c_hat - d))``; the cost sum restarts.
+
+        Returns
+        -------
+        float
+            :meth:`episode_cost_estimate` before the step.
+        """
         jc = self.episode_cost_estimate()
         self.multiplier = max(0.0, self.multiplier + self.lr_lambda * (jc - self.cost_limit))
         self._cost_sum, self._count = 0.0, 0
@@ -81,7 +124,19 @@ class LagrangianVecEnv(VecEnvWrapper):
 
 
 def multiplier_callback(env: LagrangianVecEnv):
-    """An SB3 callback: the dual step after every rollout, logged as ``lagrangian/*``."""
+    """An SB3 callback: the dual step after every rollout, logged as ``lagrangian/*``.
+
+    Parameters
+    ----------
+    env : LagrangianVecEnv
+        The training env whose multiplier is updated.
+
+    Returns
+    -------
+    stable_baselines3.common.callbacks.BaseCallback
+        Calls :meth:`LagrangianVecEnv.update_multiplier` at each rollout's end and logs
+        ``lagrangian/episode_cost`` and ``lagrangian/multiplier``.
+    """
     from stable_baselines3.common.callbacks import BaseCallback
 
     class Multiplier(BaseCallback):

@@ -73,7 +73,37 @@ def train_rllib(
     seed: int = 0,
     progress=print,
 ) -> dict:
-    """Train for ``iterations`` RLlib iterations and save the checkpoint in ``out``."""
+    """Train for ``iterations`` RLlib iterations and save the checkpoint in ``out``.
+
+    Parameters
+    ----------
+    iterations : int
+        RLlib training iterations, at least 1.
+    out : str or Path
+        A new (or empty) folder for the checkpoint and its ``config.yaml``.
+    scenario : str
+        The scenario of the ParallelEnv trained on.
+    num_env_runners : int
+        Ray env runners sampling (>= 0; 0 samples in the driver).
+    address : str, optional
+        A Ray cluster (``"auto"`` or ``"ray://HOST:PORT"``); None starts a local Ray.
+    seed : int
+        RLlib's seed.
+    progress : callable
+        Called with one line per iteration (default ``print``).
+
+    Returns
+    -------
+    dict
+        What ``config.yaml`` holds: ``algo``, ``scenario``, ``iterations``,
+        ``num_env_runners``, ``address``, ``seed``, ``wall_seconds``, ``returns`` (the
+        mean episode return of each iteration) and ``command``.
+
+    Raises
+    ------
+    ValueError
+        If ``iterations < 1``, ``num_env_runners < 0`` or ``out`` is not empty.
+    """
     import ray
 
     if iterations < 1:
@@ -124,7 +154,20 @@ def _module_dir(path: str | Path) -> Path:
 
 
 def is_rllib_checkpoint(path: str | Path) -> bool:
-    """Whether ``path`` is an RLlib algorithm checkpoint (``Algorithm.save_to_path``)."""
+    """Whether ``path`` is an RLlib algorithm checkpoint (``Algorithm.save_to_path``).
+
+    Checked without importing Ray.
+
+    Parameters
+    ----------
+    path : str or Path
+        A folder.
+
+    Returns
+    -------
+    bool
+        It holds ``algorithm_state.pkl`` and a ``learner_group`` folder.
+    """
     p = Path(path)
     return (p / "algorithm_state.pkl").is_file() and (p / "learner_group").is_dir()
 
@@ -148,7 +191,25 @@ class _RLlibPolicy:
 
 
 def load_rllib_policy(path: str | Path):
-    """The shared policy of an RLlib checkpoint folder (``train_rllib``'s ``out``)."""
+    """The shared policy of an RLlib checkpoint folder (``train_rllib``'s ``out``).
+
+    Parameters
+    ----------
+    path : str or Path
+        The checkpoint folder.
+
+    Returns
+    -------
+    object
+        ``predict(obs, deterministic=True) -> (actions, None)`` on batched rows: the
+        mean of the module's diagonal Gaussian, clipped to [-1, 1]; with the module's
+        ``observation_space`` and ``action_space``.
+
+    Raises
+    ------
+    FileNotFoundError
+        If the folder holds no RLlib module of the shared policy.
+    """
     import torch
     from ray.rllib.core.rl_module import RLModule
 
@@ -162,6 +223,19 @@ def load_rllib_policy(path: str | Path):
 
 
 def main(argv=None) -> int:
+    """The command line of ``baselines/rllib_ppo.py`` (``--help`` lists it).
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments (default: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        0 after a run (a bad argument, a missing extra or an invalid setting exits
+        with argparse's status 2).
+    """
     p = argparse.ArgumentParser(prog="rllib_ppo", description=__doc__.splitlines()[0])
     p.add_argument("--iterations", type=int, default=20, help="RLlib training iterations")
     p.add_argument("--out", required=True, help="new folder for the checkpoint")

@@ -22,12 +22,43 @@ __all__ = ["MixedReplayBuffer", "SACfD", "collect_demonstrations"]
 
 
 class MixedReplayBuffer(ReplayBuffer):
-    """A replay buffer whose batches take ``demo_fraction`` of their rows from ``demos``."""
+    """A replay buffer whose batches take ``demo_fraction`` of their rows from ``demos``.
+
+    ``demos`` and ``demo_fraction`` are attributes, set by :class:`SACfD` after SB3
+    builds the buffer.
+
+    Parameters
+    ----------
+    buffer_size : int
+        Transitions kept.
+    observation_space, action_space : gymnasium.spaces.Space
+        One entry's spaces.
+    device : torch.device or str
+        Where batches are returned.
+    n_envs : int
+        Entries of the env that fills it.
+    optimize_memory_usage, handle_timeout_termination : bool
+        As SB3's ``ReplayBuffer``.
+    """
 
     demos: ReplayBuffer | None = None
     demo_fraction: float = 0.5
 
     def sample(self, batch_size: int, env=None) -> ReplayBufferSamples:
+        """SB3 ReplayBuffer.sample: own transitions, then ``demo_fraction`` from ``demos``.
+
+        Parameters
+        ----------
+        batch_size : int
+            Rows in all; ``round(batch_size * demo_fraction)`` come from ``demos``.
+        env : VecNormalize, optional
+            As SB3's (normalizes the samples).
+
+        Returns
+        -------
+        ReplayBufferSamples
+            The own rows first, the demonstrations' after them.
+        """
         n_demo = int(round(batch_size * self.demo_fraction)) if self.demos is not None else 0
         own = super().sample(batch_size - n_demo, env=env)
         if n_demo == 0:
@@ -45,6 +76,20 @@ def collect_demonstrations(venv, steps: int, buffer_size: int | None = None) -> 
     An entry whose episode ended stores its last observation (``terminal_observation``)
     as the next one, and a truncation is not a termination (as SB3's off-policy
     collection stores them).
+
+    Parameters
+    ----------
+    venv : SharedPolicyVecEnv
+        The env PPC acts on (reset here).
+    steps : int
+        Steps of the env; ``steps * num_envs`` transitions.
+    buffer_size : int, optional
+        The buffer's size (default: every transition).
+
+    Returns
+    -------
+    stable_baselines3.common.buffers.ReplayBuffer
+        The demonstrations, on the CPU.
     """
     from ..policies import PPCPolicy
 
@@ -81,8 +126,13 @@ class SACfD(SAC):
         Share of every SAC batch drawn from ``demos``.
     bc_weight : float >= 0
         Weight of the behaviour-cloning step (0: none).
-    **kwargs
+    *args, **kwargs
         SB3 ``SAC`` arguments (``replay_buffer_class`` is :class:`MixedReplayBuffer`).
+
+    Raises
+    ------
+    ValueError
+        If ``demo_fraction`` is not in [0, 1) or ``bc_weight`` is negative.
     """
 
     def __init__(self, *args, demos=None, demo_fraction=0.5, bc_weight=1.0, **kwargs):
@@ -110,6 +160,18 @@ class SACfD(SAC):
         return [*super()._excluded_save_params(), "demos"]
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        """SAC's gradient steps, then as many behaviour-cloning steps of the actor.
+
+        Each cloning step minimizes ``bc_weight * mean |mean action - demonstrated
+        action|^2`` on a batch of the demonstrations (logged as ``train/bc_loss``).
+
+        Parameters
+        ----------
+        gradient_steps : int
+            SAC gradient steps (and cloning steps).
+        batch_size : int
+            Rows per batch.
+        """
         super().train(gradient_steps, batch_size)
         if self.demos is None or self.bc_weight == 0.0:
             return

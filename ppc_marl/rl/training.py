@@ -1,6 +1,7 @@
-"""stable-baselines3 baselines, every one a single policy shared by all agents on the
-batched env (decentralized: each acts on its own local observation).
-``baselines/train.py`` and ``ppc-marl train``.
+"""stable-baselines3 baselines: one policy shared by all agents on the batched env.
+
+Decentralized: each agent acts on its own local observation. ``baselines/train.py`` and
+``ppc-marl train``.
 
 =================  =================================================================
 algo               what
@@ -65,7 +66,30 @@ TEAM_ALGOS = ("ppo", "ppo_lag", "sac", "dagger")
 
 
 def load_config(algo: str, scenario: str, config_dir: str | Path = "baselines/configs") -> dict:
-    """The hyperparameters of ``algo`` for ``scenario`` (falls back to the ``default`` key)."""
+    """The hyperparameters of ``algo`` for ``scenario`` (falls back to the ``default`` key).
+
+    Parameters
+    ----------
+    algo : str
+        One of :data:`~ppc_marl.rl.options.ALGOS`.
+    scenario : str
+        The key looked up in ``config_dir/ALGO.yaml``.
+    config_dir : str or Path
+        The folder of the ``ALGO.yaml`` files.
+
+    Returns
+    -------
+    dict
+        A copy of the scenario's entry (or of ``default``).
+
+    Raises
+    ------
+    ValueError
+        If ``algo`` is unknown, or the file has neither the scenario's nor a
+        ``default`` entry.
+    FileNotFoundError
+        If ``config_dir/ALGO.yaml`` does not exist.
+    """
     import yaml
 
     if algo not in ALGOS:
@@ -83,7 +107,8 @@ def load_config(algo: str, scenario: str, config_dir: str | Path = "baselines/co
 def _set_threads() -> None:
     """Torch threads: ``$PPC_MARL_TORCH_THREADS``, else two (or the cores, if fewer).
 
-    Two runs side by side on two cores want one each (oversubscribed threads spin)."""
+    Two runs side by side on two cores want one each (oversubscribed threads spin).
+    """
     import torch
 
     n = os.environ.get("PPC_MARL_TORCH_THREADS")
@@ -120,9 +145,33 @@ def _progress_callback(total: int):
 def make_train_env(
     algo: str, scenario: str, cfg: dict, seed: int, run_dir: Path, append: bool = False
 ):
-    """The training environment of ``algo`` with a monitor CSV in ``run_dir`` (``append``:
-    continue an existing monitor file): the shared batched env, inside ``VecMonitor``
-    (which logs the true reward), inside the algorithm's wrapper if it has one."""
+    """The training environment of ``algo`` with a monitor CSV in ``run_dir``.
+
+    The shared batched env (a :class:`~ppc_marl.rl.vec_env.TeamsVecEnv` with the
+    config's ``teams``), inside ``VecMonitor`` (which logs the true reward), inside the
+    algorithm's wrapper if it has one (residual or Lagrangian).
+
+    Parameters
+    ----------
+    algo : str
+        The algorithm.
+    scenario : str
+        The scenario (without ``teams``).
+    cfg : dict
+        The run's config: env options, ``n_copies`` (default 32), ``teams``, ``beta``,
+        the Lagrangian's settings.
+    seed : int
+        Seeds the env's copies.
+    run_dir : Path
+        Where ``monitor.csv`` is written.
+    append : bool
+        Continue an existing monitor file.
+
+    Returns
+    -------
+    stable_baselines3.common.vec_env.VecEnv
+        The wrapped env.
+    """
     from stable_baselines3.common.monitor import ResultsWriter
     from stable_baselines3.common.vec_env import VecMonitor
 
@@ -199,8 +248,10 @@ def _demonstrations(scenario: str, cfg: dict, seed: int):
 
 
 def _policy_kwargs(cfg: dict, net: str) -> dict:
-    """The config's ``policy_kwargs``; with ``net="graph"`` the graph extractor added
-    (its options from the config's ``graph`` key: ``hidden``, ``features_dim``)."""
+    """The config's ``policy_kwargs``; with ``net="graph"`` the graph extractor added.
+
+    Its options come from the config's ``graph`` key: ``hidden``, ``features_dim``.
+    """
     kwargs = dict(cfg.get("policy_kwargs", {}))
     if net == "mlp":
         return kwargs
@@ -278,8 +329,52 @@ def train(
 ) -> Path:
     """Train one baseline; return its run folder (``runs_dir/name``).
 
-    ``net``: ``"mlp"`` (SB3's ``MlpPolicy`` on the flat observation) or ``"graph"``
-    (the permutation-invariant :mod:`ppc_marl.rl.graph_policy` extractor before it).
+    Parameters
+    ----------
+    algo : str
+        One of :data:`~ppc_marl.rl.options.ALGOS`.
+    scenario : str
+        The training scenario.
+    name : str, optional
+        The run folder's name (default ``ALGO_SCENARIO_sSEED``).
+    seed : int
+        The model's and the env's seed.
+    total_timesteps : int, optional
+        Agent-steps of the run in all (default: the config's ``total_timesteps``); a
+        resumed run continues up to it.
+    runs_dir : str or Path
+        The folder of run folders.
+    config_dir : str or Path
+        The folder of the ``ALGO.yaml`` configs.
+    resume : str or Path, optional
+        A ``model.zip`` or checkpoint to continue; its run folder is appended to.
+    progress : bool
+        Show a progress bar.
+    overrides : dict, optional
+        Config keys replaced after loading.
+    overwrite : bool
+        Replace an existing run folder of the same name.
+    net : {"mlp", "graph"}
+        SB3's ``MlpPolicy`` on the flat observation, or the permutation-invariant
+        :mod:`ppc_marl.rl.graph_policy` extractor before it.
+
+    Returns
+    -------
+    Path
+        The run folder, with ``model.zip``, ``config.yaml``, ``monitor.csv``,
+        ``learning_curve.csv`` and ``checkpoints/``. A KeyboardInterrupt saves the
+        model trained so far and returns normally.
+
+    Raises
+    ------
+    ValueError
+        If ``algo``, ``net``, the scenario or ``total_timesteps`` is invalid, the config
+        has no entry, or its ``teams`` are invalid or not trainable by ``algo``.
+    FileNotFoundError
+        If the config file or the ``resume`` model does not exist.
+    FileExistsError
+        If the run folder exists and is not empty (without ``overwrite`` or
+        ``resume``).
     """
     from .graph_policy import NETS
 
@@ -377,7 +472,13 @@ def train(
 
 
 def add_net_argument(p) -> None:
-    """``--net {mlp,graph}`` on parser ``p`` (unless it has one already)."""
+    """``--net {mlp,graph}`` on parser ``p`` (unless it has one already).
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+        The parser to add to.
+    """
     from .graph_policy import NETS
 
     if any("--net" in a.option_strings for a in p._actions):
@@ -393,7 +494,23 @@ def add_net_argument(p) -> None:
 
 
 def run_from_args(args) -> int:
-    """Run a training from parsed :func:`~ppc_marl.rl.options.add_train_arguments`."""
+    """Run a training from parsed :func:`~ppc_marl.rl.options.add_train_arguments`.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed arguments (``net`` optional).
+
+    Returns
+    -------
+    int
+        0, after printing the files written.
+
+    Raises
+    ------
+    ValueError, TypeError, FileNotFoundError, FileExistsError
+        As :func:`train`.
+    """
     run = train(
         args.algo,
         args.scenario,
@@ -412,6 +529,18 @@ def run_from_args(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The command line of ``baselines/train.py`` (``--help`` lists it).
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments (default: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        0 after a run; 2 when :func:`train` refuses (the message on stderr).
+    """
     import argparse
 
     p = add_train_arguments(argparse.ArgumentParser(prog="train", description=__doc__))

@@ -1,5 +1,6 @@
-"""The paper run's figures (Figs. 2-6) drawn in worker processes while the caller simulates
-and writes the CSV (``ppc-marl paper``).
+"""The paper run's figures (Figs. 2-6) drawn in worker processes (``ppc-marl paper``).
+
+They are drawn while the caller simulates and writes the CSV.
 
 :class:`PaperFigureWorkers` starts its processes at once (``python -m ppc_marl.viz.paper``:
 a fresh interpreter, nothing inherited from numba's threads, the caller's ``__main__`` not
@@ -44,9 +45,22 @@ _DRAWN = ("t", "e_p", "upper_p", "lower_p", "e_q", "rho_q", "distance", "e_v", "
 
 
 def paper_view(roll) -> SimpleNamespace:
-    """What the paper figures read of ``roll``, without the compiled records (so that
-    unpickling it imports neither numba nor the simulator): the drawn arrays and the
-    scenario's sizes, edges and distance bounds."""
+    """What the paper figures read of ``roll``, without the compiled records.
+
+    So that unpickling it imports neither numba nor the simulator.
+
+    Parameters
+    ----------
+    roll : Rollout
+        A rollout of :func:`~ppc_marl.rollout.simulate.simulate`.
+
+    Returns
+    -------
+    types.SimpleNamespace
+        The drawn arrays (``t``, ``e_p``, ``upper_p``, ``lower_p``, ``e_q``, ``rho_q``,
+        ``distance``, ``e_v``, ``rho_v``, ``u``) and ``scenario``: its sizes, edges and
+        distance bounds (``d_col``, ``d_con``, ``d_des``).
+    """
     scn = roll.scenario
     scenario = SimpleNamespace(
         n_agents=scn.n_agents,
@@ -60,8 +74,14 @@ def paper_view(roll) -> SimpleNamespace:
 
 
 def auto_workers() -> int:
-    """2 on a machine of two cores or more whose 1-minute load average leaves one idle
-    besides the caller's (below ``cores - 1``), else 0."""
+    """How many figure workers pay here: 2 when a core is idle besides the caller's, else 0.
+
+    Returns
+    -------
+    int
+        2 on a machine of two cores or more whose 1-minute load average is below
+        ``cores - 1``; 0 otherwise, or where the load average is unavailable.
+    """
     cores = os.cpu_count() or 1
     try:
         load = os.getloadavg()[0]
@@ -71,8 +91,11 @@ def auto_workers() -> int:
 
 
 def _worker_main() -> int:
-    """A worker: import matplotlib and warm its text layout, then read ``(view, names,
-    out)`` pickled on stdin, draw those figures, print their paths."""
+    """A worker: import matplotlib and warm its text layout, then draw.
+
+    It reads ``(view, names, out)`` pickled on stdin, draws those figures and prints
+    their paths.
+    """
     import matplotlib.pyplot as plt
 
     from . import plotting
@@ -92,6 +115,11 @@ class PaperFigureWorkers:
     workers : int
         0 (draw in this process, in :meth:`result`), 1 or 2 processes (the figures split
         in two groups of about the same drawing time).
+
+    Raises
+    ------
+    ValueError
+        If ``workers`` is not 0, 1 or 2.
     """
 
     def __init__(self, workers: int = 2) -> None:
@@ -107,8 +135,17 @@ class PaperFigureWorkers:
         self._job = None
 
     def submit(self, roll, out_dir) -> None:
-        """Start drawing Figs. 2-6 of ``roll`` into ``out_dir`` (created); returns at once
-        (with workers; without, the figures are drawn in :meth:`result`)."""
+        """Start drawing Figs. 2-6 of ``roll`` into ``out_dir`` (created); returns at once.
+
+        With workers the figures are drawn in them; without, in :meth:`result`.
+
+        Parameters
+        ----------
+        roll : Rollout
+            The rollout drawn (workers get its :func:`paper_view`).
+        out_dir : str or Path
+            The folder of the PNG files (made if missing).
+        """
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         self._job = (roll, out)
@@ -120,7 +157,18 @@ class PaperFigureWorkers:
             proc.stdin.close()
 
     def result(self) -> list[Path]:
-        """Wait for the figures; their paths in the order of :data:`PAPER_FIGURE_NAMES`."""
+        """Wait for the figures; their paths in the order of :data:`PAPER_FIGURE_NAMES`.
+
+        Returns
+        -------
+        list of Path
+            The five PNG files.
+
+        Raises
+        ------
+        RuntimeError
+            Before :meth:`submit`, or if a worker fails.
+        """
         if self._job is None:
             raise RuntimeError("submit() a rollout first")
         if not self._procs:

@@ -10,7 +10,13 @@ __all__ = ["FrameRenderer", "has_display"]
 
 
 def has_display() -> bool:
-    """Whether a window can be opened (an X11 or Wayland display is set)."""
+    """Whether a window can be opened (an X11 or Wayland display is set).
+
+    Returns
+    -------
+    bool
+        ``DISPLAY`` or ``WAYLAND_DISPLAY`` is set and not empty.
+    """
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
@@ -25,8 +31,11 @@ class FrameRenderer:
 
     Parameters
     ----------
-    size : (width, height) in pixels.
-    human : open a window (needs a display) instead of drawing off-screen.
+    size : (int, int)
+        (width, height) of a frame in pixels.
+    human : bool
+        Open a window (needs a display) instead of drawing off-screen; without a
+        display it warns and draws nothing.
     """
 
     def __init__(self, size=(480, 480), human: bool = False):
@@ -63,9 +72,31 @@ class FrameRenderer:
     def draw(
         self, p, rot, edges, margins, radius, title: str = "", highlight=()
     ) -> np.ndarray | None:
-        """Draw one frame. p (N, 3) [m]; rot (N, 3, 3) body-to-inertial; margins (M,);
-        ``highlight``: edges drawn thick with a black outline (e.g. one that left its
-        envelope)."""
+        """Draw one frame of the team.
+
+        Parameters
+        ----------
+        p : (N, 3) array [m]
+            Positions.
+        rot : (N, 3, 3) array
+            Body-to-inertial rotation matrices (the body axes drawn in red, green, blue).
+        edges : (M, 2) int array
+            The tree's edges.
+        margins : (M,) array
+            Each edge's normalized margin: its colour goes from green (1, zero error)
+            through yellow to red (0, on the bound).
+        radius : (N,) array [m]
+            Body radii.
+        title : str
+            Drawn above the frame.
+        highlight : collection of int
+            Edges drawn thick with a black outline (e.g. one that left its envelope).
+
+        Returns
+        -------
+        ndarray of uint8, shape (height, width, 3) or None
+            The frame off-screen; None in a window, or for ``human`` without a display.
+        """
         if self.headless_human:
             return None
         ax = self.ax
@@ -110,6 +141,7 @@ class FrameRenderer:
         return np.ascontiguousarray(buf[..., :3]).copy()
 
     def close(self) -> None:
+        """Close the window (``human``) and drop the figure."""
         if self.human:
             import matplotlib.pyplot as plt
 
