@@ -11,12 +11,14 @@ mass and drift; :func:`certify_rows` applies it to a policy's forces (the shield
 
 **What is and is not proven.** Given the drift bound, the interval is exact (a proof in
 :func:`certified_interval`'s docstring, checked against hand-derived values and
-simulated worst cases in ``tests/test_sampled_data.py``). The drift bound itself is not
-yet derived from the scenario: :func:`drift_bounds` takes the disturbance amplitudes from
-the scenario but bounds the state-dependent part and the reference's rate with the
-stated assumptions :data:`ASSUMED` (absolute position, speed and body rate, reference
-acceleration). A sufficient control period T* for the whole closed loop (the edge level
-included) is not computed yet; ``docs/theory/sampled_data.md`` has the plan.
+simulated worst cases in ``tests/test_sampled_data.py``). The drift bound the shield
+runs with, :func:`drift_bounds`, takes the disturbance amplitudes from the scenario but
+bounds the state-dependent part and the reference's rate with the stated assumptions
+:data:`ASSUMED` (absolute position, speed and body rate, reference acceleration), and
+Euler's gyroscopic term at the sample's body rate. The bound derived from the envelopes
+alone (:func:`ppc_marl.controllers.sampling_period.drift_from_reach`) is three to five
+orders of magnitude larger and leaves no input certified at any period:
+:func:`ppc_marl.sampling_bound` reports it (``docs/theory/sampled_data.md``).
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ __all__ = [
     "plant_bounds",
     "certified_interval",
     "certify_rows",
+    "funnel_floor",
     "UnstablePeriod",
     "ppc_unstable_period",
 ]
@@ -79,7 +82,8 @@ class DriftBounds:
         return np.array([lin, lin, lin, ang, ang, ang])
 
 
-#: Stated assumptions of :func:`drift_bounds` (not derived: see the module docstring):
+#: Stated assumptions of :func:`drift_bounds`, the shield's operating bounds (not derived:
+#: see the module docstring):
 #: absolute position ``|p_c|`` [m], speed ``|v_c|`` [m/s] and body rate ``|omega_c|``
 #: [rad/s] per component, and the reference rates ``|d/dt v_des,c|`` [m/s^2] and
 #: ``|d/dt omega_des,c|`` [rad/s^2].
@@ -110,13 +114,25 @@ def drift_bounds(scenario, disturbance_scale: float = 1.0) -> DriftBounds:
 
 
 @kernel(inline=True)
+def funnel_floor(rho, rho_inf, rate, period):
+    """The end of a line that ``rho(t) = (rho(t_k) - rho_inf) exp(-rate t) + rho_inf`` stays
+    above on ``[t_k, t_k + period]``, starting at ``rho = rho(t_k)``.
+
+    Shrinking (``rho > rho_inf``) the funnel is convex, above its tangent, which ends at
+    ``rho - period rate (rho - rho_inf)``; rising towards ``rho_inf`` it is concave and
+    increasing, above the constant ``rho``. The smaller of the two covers both.
+    """
+    return min(rho, rho - period * rate * (rho - rho_inf))
+
+
+@kernel(inline=True)
 def certified_interval(e, rho_end, period, m_lo, m_hi, bias, drift, u_max):
     """The held inputs that keep one velocity error inside its funnel for one period.
 
     Over ``[t_k, t_k + T]`` with ``u`` held, ``e_dot = u / m + bias + delta`` with the
     unknown ``m`` in ``[m_lo, m_hi]`` and ``|delta| <= drift``; the funnel's radius is at
-    least ``rho_end`` at the period's end and, being convex in time, at least the chord
-    from ``rho(t_k) > |e|`` to ``rho_end`` in between. So ``|e(t)| < rho(t)`` on the whole
+    least ``rho_end`` at the period's end and at least the chord from ``rho(t_k) > |e|`` to
+    ``rho_end`` in between (:func:`funnel_floor`). So ``|e(t)| < rho(t)`` on the whole
     period when ``|e + T (u / m + bias +- drift)| < rho_end`` for every such ``m``.
 
     Returns
@@ -189,7 +205,7 @@ def certify_rows(obs, own_size, n_slots, params, agent_of_row, mem, bounds, view
         for c in range(6):
             rho_inf = a[i, ppc_sd.A_RHO_INF + c]
             rho_v = (mem[r, ppc_sd.M_RHO0 + c] - rho_inf) * decay + rho_inf
-            rho_end = bounds.funnel * (rho_v - T * l_v * (rho_v - rho_inf))
+            rho_end = bounds.funnel * funnel_floor(rho_v, rho_inf, l_v, T)
             e = view.own[L_VEL + c] - vdes[c]
             drift = bounds.drift[c]
             if c < 3:
