@@ -33,8 +33,11 @@ __all__ = ["build", "record_first_steps"]
 
 
 def record_first_steps() -> list[tuple[object, tuple]]:
-    """Each (kernel, argument types) that a first ParallelEnv step with PPC acting and a
-    first batched step call from Python, once each (compiled by the JIT on the way)."""
+    """Each (kernel, argument types) that the first steps call from Python, once each.
+
+    The first ParallelEnv step with PPC acting and the first batched step (compiled by the
+    JIT on the way).
+    """
     import ppc_marl
 
     with aot.recording() as calls:  # the JIT for every call: it gives the signatures

@@ -67,7 +67,7 @@ _record: list | None = None  # the build's list of (kernel, argument types) seen
 
 
 def types_of(args) -> tuple:
-    """numba's types of a call's arguments (what its dispatcher would compile for)."""
+    """Numba's types of a call's arguments (what its dispatcher would compile for)."""
     return tuple(numba.typeof(a) for a in args)
 
 
@@ -83,8 +83,10 @@ def layout_key(a: np.ndarray) -> tuple:
 
 
 def host_cpu() -> str:
-    """The CPU the builds are for (``target_cpu="host"``, as the JIT): its name and
-    features. A module built on another CPU could use instructions this one lacks."""
+    """The CPU the builds are for (``target_cpu="host"``, as the JIT): its name and features.
+
+    A module built on another CPU could use instructions this one lacks.
+    """
     import llvmlite.binding as llvm
 
     return f"{llvm.get_host_cpu_name()} {llvm.get_host_cpu_features().flatten()}"
@@ -124,8 +126,10 @@ def _load(folder: Path) -> dict:
 
 
 def exports() -> dict:
-    """Kernel name -> list of (signature, compiled function) of the usable builds (empty
-    when there are none, or they do not match the running sources and versions)."""
+    """Kernel name -> list of (signature, compiled function) of the usable builds.
+
+    Empty when there are none, or they do not match the running sources and versions.
+    """
     global _table
     if _table is None:
         _table = _load(_folder or Path(__file__).resolve().parents[1])
@@ -133,17 +137,22 @@ def exports() -> dict:
 
 
 def use(folder: str | Path | None) -> None:
-    """Load the builds from ``folder`` instead of the package's directory (None: back to
-    it). For tests and the build's own checks; callers that already chose keep theirs."""
+    """Load the builds from ``folder`` instead of the package's directory (None: back to it).
+
+    For tests and the build's own checks; callers that already chose keep theirs.
+    """
     global _table, _folder
     _folder = None if folder is None else Path(folder)
     _table = None
 
 
 def choose(kernel, args):
-    """The compiled build of ``kernel`` (a package kernel) for the types of ``args``, or
-    ``kernel`` itself where there is none. Type the arguments once and keep the result:
-    typing them costs what numba's dispatcher spends on every call."""
+    """The compiled build of ``kernel`` for the types of ``args``, or ``kernel`` itself.
+
+    ``kernel`` is a package kernel; it is returned itself where there is no build. Type the
+    arguments once and keep the result: typing them costs what numba's dispatcher spends on
+    every call.
+    """
     if _record is not None:
         _record.append((kernel, types_of(args)))
     builds = exports().get(kernel.py_func.__name__)
@@ -156,16 +165,20 @@ def choose(kernel, args):
 
 
 def call(kernel, *args):
-    """``kernel(*args)`` through :func:`choose`, typed on this call: for rare calls (a
-    formation draw) whose caller keeps no records between calls."""
+    """``kernel(*args)`` through :func:`choose`, typed on this call.
+
+    For rare calls (a formation draw) whose caller keeps no records between calls.
+    """
     return choose(kernel, args)(*args)
 
 
 @contextlib.contextmanager
 def recording():
-    """Within: every :func:`choose` returns the JIT dispatcher (compiled on the way) and
-    appends (kernel, argument types) to the yielded list. The build's source of
-    signatures."""
+    """Record the signatures :func:`choose` is asked for (the build's source of signatures).
+
+    Within: every :func:`choose` returns the JIT dispatcher (compiled on the way) and
+    appends (kernel, argument types) to the yielded list.
+    """
     global _record, _table
     _record, _table = [], {}
     try:
@@ -176,7 +189,9 @@ def recording():
 
 
 def load_cached(dispatcher, args) -> bool:
-    """Whether ``dispatcher`` has machine code for the types of ``args`` without compiling:
-    already in this process, or loaded now from its on-disk cache
-    (:func:`ppc_marl.core.jit.load_from_disk_cache`)."""
+    """Whether ``dispatcher`` has machine code for the types of ``args`` without compiling.
+
+    Already in this process, or loaded now from its on-disk cache
+    (:func:`ppc_marl.core.jit.load_from_disk_cache`).
+    """
     return load_from_disk_cache(dispatcher, types_of(args))

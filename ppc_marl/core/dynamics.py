@@ -111,8 +111,11 @@ def euler_rows(x, out) -> None:
 
 @kernel(inline=True)
 def euler_rows_near(x, base, euler) -> None:
-    """ZYX Euler angles of ``x`` (N, NX) into ``euler`` (N, 3), which holds those of the
-    nearby state ``base`` (N, NX) (a step's start; :func:`~ppc_marl.core.kinematics.euler_near`)."""
+    """ZYX Euler angles of ``x`` (N, NX) into ``euler`` (N, 3), from a nearby state's.
+
+    ``euler`` holds those of the nearby state ``base`` (N, NX) (a step's start;
+    :func:`~ppc_marl.core.kinematics.euler_near`).
+    """
     for i in range(x.shape[0]):
         euler[i, 0], euler[i, 1], euler[i, 2] = euler_near(
             x[i, 3], x[i, 4], x[i, 5], x[i, 6], base[i, 3], base[i, 4], base[i, 5], base[i, 6],
@@ -147,8 +150,10 @@ def unpack_state(x: np.ndarray):
 
 @kernel
 def sinusoid_factors(plant, t, amp) -> None:
-    """``amp_i = A_i sin(omega_c,i t)``, the time factor of a team's sinusoid, (N,);
-    ``plant`` (N, PLANT.width)."""
+    """``amp_i = A_i sin(omega_c,i t)``, the time factor of a team's sinusoid, (N,).
+
+    ``plant`` (N, PLANT.width).
+    """
     for i in range(amp.shape[0]):
         amp[i] = plant[i, P_AMP] * math.sin(plant[i, P_FREQ] * t)
 
@@ -160,21 +165,33 @@ EULER_COMPUTED, EULER_GIVEN, EULER_NEAR = 0, 1, 2
 
 @kernel(internal=True)
 def rhs_given(x, u, amp, euler, mode, base, plant, gust, gravity, out) -> None:
-    """Right-hand side of ``eq:system`` for one team: ``out = dx/dt`` (N, NX), the way
-    the ZYX angles of ``x`` are had a run-time argument (every caller reaches this one
-    compiled kernel).
+    """Right-hand side of ``eq:system`` for one team: ``out = dx/dt`` (N, NX).
+
+    The way the ZYX angles of ``x`` are had is a run-time argument (every caller reaches
+    this one compiled kernel).
 
     Parameters
     ----------
-    x : (N, NX) state; u : (N, 6) generalized force ``(f [N], tau [N m])``;
-    amp : (N,) sinusoid factors at this time (:func:`sinusoid_factors`);
-    euler, mode, base : how the ZYX angles of ``x`` are had: ``EULER_COMPUTED``,
-    ``EULER_GIVEN`` in ``euler`` (N, 3), ``EULER_NEAR`` from ``euler``, the angles of
-    the nearby state ``base`` (N, NX) (an RK4 stage's base,
-    :func:`~ppc_marl.core.kinematics.euler_near`: a few multiplications instead of three
-    inverse trigonometric calls per agent, equal to rounding);
-    plant : (N, PLANT.width) team parameters; gust : (N, 6) held gust;
-    gravity : [m/s^2]; out : (N, NX), written.
+    x : (N, NX) array
+        The state.
+    u : (N, 6) array
+        Generalized force ``(f [N], tau [N m])``.
+    amp : (N,) array
+        Sinusoid factors at this time (:func:`sinusoid_factors`).
+    euler, mode, base
+        How the ZYX angles of ``x`` are had: ``EULER_COMPUTED``, ``EULER_GIVEN`` in
+        ``euler`` (N, 3), ``EULER_NEAR`` from ``euler``, the angles of the nearby state
+        ``base`` (N, NX) (an RK4 stage's base,
+        :func:`~ppc_marl.core.kinematics.euler_near`: a few multiplications instead of
+        three inverse trigonometric calls per agent, equal to rounding).
+    plant : (N, PLANT.width) array
+        Team parameters.
+    gust : (N, 6) array
+        The held gust.
+    gravity : float [m/s^2]
+        Gravitational acceleration.
+    out : (N, NX) array
+        Written: ``dx/dt``.
     """
     for i in range(x.shape[0]):
         m = plant[i, P_MASS]
@@ -242,10 +259,12 @@ def rhs_at_time(x, u, t, plant, gust, gravity, out) -> None:
 
 @kernel(inline=True)
 def finish_step(x, renormalize=True) -> bool:
-    """Renormalize every quaternion after a step (in place; not when ``renormalize`` is
-    False, as between the steps of one adaptive period); return whether the state is
-    sound: finite, within ``DIVERGENCE_BOUND``, and no quaternion norm off 1 by more than
-    ``QUAT_NORM_TOLERANCE`` (the step resolved the rotation)."""
+    """Renormalize every quaternion after a step; return whether the state is sound.
+
+    In place; not when ``renormalize`` is False, as between the steps of one adaptive
+    period. Sound: finite, within ``DIVERGENCE_BOUND``, and no quaternion norm off 1 by more
+    than ``QUAT_NORM_TOLERANCE`` (the step resolved the rotation).
+    """
     ok = True
     for i in range(x.shape[0]):
         for c in range(NX):

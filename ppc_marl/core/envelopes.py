@@ -140,9 +140,12 @@ def margin_sym(xi: float) -> float:
 
 @kernel(inline=True)
 def edge_margins(e_p, q0, q1, q2, rho_p, rho_q, c_col, c_con):
-    """Normalized margins ``(m_p, m_q)`` of one edge: ``e_p`` [m^2] and the orientation
-    errors ``q0, q1, q2`` [rad] against the envelopes ``rho_p`` (normalized) and ``rho_q``
-    [rad]; a non-finite error has margin ``-inf`` (it is no margin at all)."""
+    """Normalized margins ``(m_p, m_q)`` of one edge.
+
+    ``e_p`` [m^2] and the orientation errors ``q0, q1, q2`` [rad] against the envelopes
+    ``rho_p`` (normalized) and ``rho_q`` [rad]; a non-finite error has margin ``-inf`` (it
+    is no margin at all).
+    """
     mp = margin_dist(e_p / rho_p, c_col, c_con)
     mq = min(margin_sym(q0 / rho_q), margin_sym(q1 / rho_q), margin_sym(q2 / rho_q))
     if not (mp == mp):
@@ -154,8 +157,11 @@ def edge_margins(e_p, q0, q1, q2, rho_p, rho_q, c_col, c_con):
 
 @kernel(inline=True)
 def in_band(e_p, q0, q1, q2, rho_p_inf, rho_q_inf) -> bool:
-    """Whether one edge is inside the steady-state band: ``|e_p| <= rho_p_inf`` [m^2] and
-    every ``|e_q,n| <= rho_q_inf`` [rad] (False for non-finite errors)."""
+    """Whether one edge is inside the steady-state band.
+
+    ``|e_p| <= rho_p_inf`` [m^2] and every ``|e_q,n| <= rho_q_inf`` [rad] (False for
+    non-finite errors).
+    """
     return (
         abs(e_p) <= rho_p_inf
         and abs(q0) <= rho_q_inf

@@ -76,9 +76,11 @@ def _same_rho_q(design, k) -> bool:
 
 @kernel(internal=True)
 def edge_errors(x, t, topo, design, euler, err) -> None:
-    """Every edge's errors and envelopes at state ``x`` (N, NX) and time ``t`` [s] into
-    ``err`` (M, EDGE_ERR): ``e_p`` [m^2], wrapped ``e_q`` [rad], ``rho_p``, ``rho_q``;
-    ``euler`` (N, 3) is written with every agent's ZYX angles."""
+    """Every edge's errors and envelopes at state ``x`` and time ``t`` into ``err`` (M, EDGE_ERR).
+
+    ``x`` is (N, NX), ``t`` in [s]; ``err`` gets ``e_p`` [m^2], wrapped ``e_q`` [rad],
+    ``rho_p``, ``rho_q``; ``euler`` (N, 3) is written with every agent's ZYX angles.
+    """
     team_euler(x, euler)
     edge_errors_given(x, t, topo, design, euler, err)
 
@@ -111,8 +113,9 @@ def edge_errors_given(x, t, topo, design, euler, err) -> None:
 
 @kernel(internal=True)
 def gather_view(x, i, topo, design, err, euler, view) -> int:
-    """Fill ``view`` (:class:`~ppc_marl.core.records.LocalView`) with agent ``i``'s local
-    data, slots in incident-edge order; returns the number of slots used.
+    """Fill ``view`` with agent ``i``'s local data; returns the number of slots used.
+
+    ``view`` is a :class:`~ppc_marl.core.records.LocalView`; slots in incident-edge order.
 
     Reads only agent ``i``'s own state, its neighbours' positions, and the errors and
     envelopes of its own edges (``err`` from :func:`edge_errors`).

@@ -135,8 +135,10 @@ _UNCOUNTED: weakref.WeakSet = weakref.WeakSet()
 
 
 def is_uncounted(dispatcher) -> bool:
-    """Whether ``dispatcher`` is a package kernel compiled without numba's reference
-    counting (``kernel(internal=True)`` without ``allocates``)."""
+    """Whether ``dispatcher`` is a package kernel compiled without numba's reference counting.
+
+    ``kernel(internal=True)`` without ``allocates``.
+    """
     try:
         return dispatcher in _UNCOUNTED
     except TypeError:  # not weakly referenceable: not one of ours
@@ -144,9 +146,11 @@ def is_uncounted(dispatcher) -> bool:
 
 
 def _one_specialization_per_type(dispatcher):
-    """Called from another kernel, ``dispatcher`` compiles for the plain types of the
-    arguments: numba types a constant argument (``False``, ``2``) as a literal and
-    would compile, and cache, one more copy of the kernel for every constant passed."""
+    """Called from another kernel, ``dispatcher`` compiles for the arguments' plain types.
+
+    Numba types a constant argument (``False``, ``2``) as a literal and would compile, and
+    cache, one more copy of the kernel for every constant passed.
+    """
     resolve = dispatcher.get_call_template
 
     def get_call_template(args, kws):
@@ -220,8 +224,10 @@ event.register("numba:compile", _NOTICE)
 
 
 def compile_seconds() -> float:
-    """Seconds this process has spent compiling the package's kernels (0 when every
-    kernel came from the cache)."""
+    """Seconds this process has spent compiling the package's kernels.
+
+    0 when every kernel came from the cache.
+    """
     return _NOTICE.seconds
 
 
@@ -240,8 +246,9 @@ NUMBA_INTERNALS = (
 
 
 def load_from_disk_cache(dispatcher, sig: tuple) -> bool:
-    """Give ``dispatcher`` its machine code for argument types ``sig`` from its on-disk
-    cache, without compiling; True when it has it (already in this process, or loaded now).
+    """Give ``dispatcher`` its machine code for argument types ``sig`` from its disk cache.
+
+    Without compiling; True when it has it (already in this process, or loaded now).
 
     This is what numba's own ``Dispatcher.compile`` does before it compiles, and the one
     place the package reaches into numba's private API (the names in

@@ -141,9 +141,12 @@ SHORT_LIMIT = 0.05
 
 @kernel(inline=True)
 def _atan_small(z: float) -> float:
-    """``atan(z)`` for ``|z| <= NEAR_LIMIT``: Taylor series through z^23 by Horner's rule,
-    the coefficients ``(-1)^n / (2n + 1)`` written out (a straight line of FMAs); for
-    ``|z| <= SHORT_LIMIT`` through z^11 (the first dropped term is below 1e-17 of z)."""
+    """``atan(z)`` for ``|z| <= NEAR_LIMIT``: its Taylor series by Horner's rule.
+
+    Through z^23, the coefficients ``(-1)^n / (2n + 1)`` written out (a straight line of
+    FMAs); for ``|z| <= SHORT_LIMIT`` through z^11 (the first dropped term is below 1e-17 of
+    z).
+    """
     z2 = z * z
     if z2 <= SHORT_LIMIT * SHORT_LIMIT:
         r = -0.09090909090909091
@@ -165,9 +168,11 @@ def _atan_small(z: float) -> float:
 
 @kernel(inline=True)
 def _asin_small(d: float) -> float:
-    """``asin(d)`` for ``|d| <= NEAR_LIMIT``: Taylor series through d^23 by Horner's rule,
-    the coefficients ``(2n)! / (4^n (n!)^2 (2n + 1))`` written out; for
-    ``|d| <= SHORT_LIMIT`` through d^11."""
+    """``asin(d)`` for ``|d| <= NEAR_LIMIT``: its Taylor series by Horner's rule.
+
+    Through d^23, the coefficients ``(2n)! / (4^n (n!)^2 (2n + 1))`` written out; for ``|d|
+    <= SHORT_LIMIT`` through d^11.
+    """
     d2 = d * d
     if d2 <= SHORT_LIMIT * SHORT_LIMIT:
         r = 0.022372159090909092
@@ -199,11 +204,13 @@ def _wrap_pi(a: float) -> float:
 
 @kernel(inline=True)
 def euler_near(w, x, y, z, w0, x0, y0, z0, phi0, theta0, psi0):
-    """:func:`euler_from_quat` of ``(w, x, y, z)`` from the known angles
-    ``(phi0, theta0, psi0)`` of a nearby quaternion ``(w0, x0, y0, z0)``: each angle is
-    the known one plus the small change between them, summed as a series (an RK4 stage
-    is a fraction of a step from its base state). Equal to the direct formulas to
-    rounding; falls back to them for a large change or near gimbal lock."""
+    """:func:`euler_from_quat` of ``(w, x, y, z)`` from a nearby quaternion's known angles.
+
+    The known angles ``(phi0, theta0, psi0)`` are those of ``(w0, x0, y0, z0)``: each angle
+    is the known one plus the small change between them, summed as a series (an RK4 stage is
+    a fraction of a step from its base state). Equal to the direct formulas to rounding;
+    falls back to them for a large change or near gimbal lock.
+    """
     s = 2.0 * (w * y - z * x)
     s0 = 2.0 * (w0 * y0 - z0 * x0)
     if abs(s) > 1.0 - 1e-6 or abs(s0) > 1.0 - 1e-6:

@@ -41,6 +41,7 @@ class Layout:
         return out[0] if len(out) == 1 else out
 
     def slice(self, name: str) -> slice:
+        """The columns of block ``name`` as a slice."""
         s = self._start[name]
         return slice(s, s + dict(self.fields)[name])
 

@@ -163,9 +163,12 @@ L_VEL, L_EULER = OWN.start("vel", "euler")
 
 
 class Topology(NamedTuple):
-    """The tree at t = 0 (``Graph``): edge ``k`` is ``ends[k] = (tail, head)``; agent
-    ``i``'s incidences are rows ``ptr[i]:ptr[i + 1]`` of ``inc``: ``(neighbour, edge,
-    sign)`` with ``sign = D[i, k]`` (+1 at the tail, -1 at the head), by edge order."""
+    """The tree at t = 0 (``Graph``): edge ends and every agent's incidences.
+
+    Edge ``k`` is ``ends[k] = (tail, head)``; agent ``i``'s incidences are rows
+    ``ptr[i]:ptr[i + 1]`` of ``inc``: ``(neighbour, edge, sign)`` with ``sign = D[i, k]``
+    (+1 at the tail, -1 at the head), by edge order.
+    """
 
     ends: np.ndarray  # (M, 2) int64
     ptr: np.ndarray  # (N + 1,) int64

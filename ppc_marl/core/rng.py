@@ -166,8 +166,11 @@ def standard_normal(st) -> float:
 
 @kernel
 def bounded_uint32(st, rng: int) -> int:
-    """Uniform integer in ``[0, rng]`` for ``0 < rng < 2^32 - 1``: one element of
-    ``Generator.integers(0, rng + 1)`` (Lemire's method on buffered 32-bit draws)."""
+    """Uniform integer in ``[0, rng]`` for ``0 < rng < 2^32 - 1``.
+
+    One element of ``Generator.integers(0, rng + 1)`` (Lemire's method on buffered 32-bit
+    draws).
+    """
     excl = np.uint64(rng + 1)
     m = next_uint32(st) * excl
     left = m & _LO32

@@ -74,11 +74,13 @@ OUTWARD = 1.0
 
 @kernel(internal=True)
 def _place(st, i, j, k, tail, f, parent, placed, spec, outward) -> bool:
-    """Place agent ``j`` next to placed agent ``i`` along edge ``k`` (``tail``: ``i`` is
-    the edge's tail): a position at a drawn distance around the direction of ``i``'s
-    parent edge (plus ``outward`` times the unit vector from agent 0 to ``i``: the
-    second stage's push away from the crowd), clear of every placed body, and an
-    attitude from a drawn edge error."""
+    """Place agent ``j`` next to placed agent ``i`` along edge ``k``.
+
+    ``tail``: ``i`` is the edge's tail. A position at a drawn distance around the direction
+    of ``i``'s parent edge (plus ``outward`` times the unit vector from agent 0 to ``i``:
+    the second stage's push away from the crowd), clear of every placed body, and an
+    attitude from a drawn edge error.
+    """
     ox = oy = oz = 0.0
     if parent[i] >= 0:
         g = parent[i]
@@ -138,10 +140,12 @@ def _place(st, i, j, k, tail, f, parent, placed, spec, outward) -> bool:
 
 @kernel
 def sample_formation(st, spec, topo, f) -> bool:
-    """Grow a valid initial formation along the tree from agent 0 (see
-    ``Scenario.sample_initial_state``) into ``f`` (N, 12): ``p, q (ZYX), v, omega`` per
-    agent. False when both stages failed (module docstring): the scenario's constraints
-    are then, in practice, infeasible."""
+    """Grow a valid initial formation along the tree from agent 0 into ``f`` (N, 12).
+
+    See ``Scenario.sample_initial_state``; ``f`` holds ``p, q (ZYX), v, omega`` per agent.
+    False when both stages failed (module docstring): the scenario's constraints are then,
+    in practice, infeasible.
+    """
     n = f.shape[0]
     placed = np.zeros(n, dtype=np.bool_)
     parent = np.empty(n, dtype=np.int64)
@@ -218,8 +222,10 @@ def _edge_to(topo, g, i) -> int:
 
 @kernel(internal=True)
 def _move(st, topo, i, f, parent, placed, spec, keep) -> bool:
-    """Draw placed agent ``i`` again next to its parent (the root: its attitude only);
-    ``i`` keeps its place when no free one is found (``keep`` (6,): scratch)."""
+    """Draw placed agent ``i`` again next to its parent (the root: its attitude only).
+
+    ``i`` keeps its place when no free one is found (``keep`` (6,): scratch).
+    """
     g = parent[i]
     if g < 0:
         for c in range(3):
@@ -240,11 +246,13 @@ def _move(st, topo, i, f, parent, placed, spec, keep) -> bool:
 
 @kernel
 def grow_formation(st, spec, topo, f) -> bool:
-    """The second stage alone (module docstring), into ``f`` (N, 12) as
-    :func:`sample_formation`: breadth-first from agent 0; when a child of agent ``i``
-    finds no free place, ``i``'s children drawn so far are removed and ``i`` is moved
-    (they are unplaced leaves then: breadth-first order places an agent's children only
-    when it is taken from the queue). False after ``MAX_GROWTHS`` growths."""
+    """The second stage alone (module docstring), into ``f`` (N, 12) as :func:`sample_formation`.
+
+    Breadth-first from agent 0; when a child of agent ``i`` finds no free place, ``i``'s
+    children drawn so far are removed and ``i`` is moved (they are unplaced leaves then:
+    breadth-first order places an agent's children only when it is taken from the queue).
+    False after ``MAX_GROWTHS`` growths.
+    """
     n = f.shape[0]
     placed = np.zeros(n, dtype=np.bool_)
     parent = np.empty(n, dtype=np.int64)
@@ -319,9 +327,11 @@ def grow_formation(st, spec, topo, f) -> bool:
 
 @kernel(internal=True)
 def sample_plant(st, spec, plant) -> None:
-    """A team's parameters into ``plant`` (N, PLANT.width), uniform in the scenario's
-    ranges, field after field over the agents: mass, inertia (3 per agent), amplitude,
-    frequency, a1, a2, bias magnitudes (6), bias signs, gust sigma."""
+    """A team's parameters into ``plant`` (N, PLANT.width), uniform in the scenario's ranges.
+
+    Field after field over the agents: mass, inertia (3 per agent), amplitude, frequency,
+    a1, a2, bias magnitudes (6), bias signs, gust sigma.
+    """
     n = plant.shape[0]
     r = spec.ranges
     for i in range(n):

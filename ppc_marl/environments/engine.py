@@ -1,5 +1,7 @@
-"""The records of an env's copies and the calls of the compiled step (shared by the
-ParallelEnv, with one copy, and the batched env)."""
+"""The records of an env's copies and the calls of the compiled step.
+
+Shared by the ParallelEnv, with one copy, and the batched env.
+"""
 
 from __future__ import annotations
 
@@ -99,14 +101,17 @@ class StepEngine:
 
     @property
     def state(self):
+        """Each copy's dynamic state (the batch's ``TeamState``)."""
         return self.batch.state
 
     @property
     def monitor(self):
+        """Each copy's envelope bookkeeping (the batch's ``Monitor``)."""
         return self.batch.monitor
 
     @property
     def plant(self) -> np.ndarray:
+        """Each copy's team parameters (B, N, PLANT.width)."""
         return self.batch.plant
 
     @property
@@ -120,10 +125,12 @@ class StepEngine:
         self.batch.state.stream[np.asarray(copies, dtype=np.int64)] = seeded_states(seeds)
 
     def step(self, frozen: np.ndarray, actions: np.ndarray, size: int) -> StepOutput:
-        """One control period of every copy not ``frozen`` (B,) bool, raw actions
-        (B, N, 6) float64; with ``autoreset`` a copy that finished starts its next
-        episode (``copy[:, C_FAILED]`` marks one whose formation could not be drawn).
-        Every output array is fresh (the caller may keep them)."""
+        """One control period of every copy not ``frozen`` (B,) bool, raw actions (B, N, 6).
+
+        The actions are float64; with ``autoreset`` a copy that finished starts its next
+        episode (``copy[:, C_FAILED]`` marks one whose formation could not be drawn). Every
+        output array is fresh (the caller may keep them).
+        """
         b = self.n_copies
         out, args = self.step_arguments(frozen, actions, size)
         kernels = self._builds()
@@ -135,17 +142,21 @@ class StepEngine:
         return out
 
     def _builds(self) -> StepKernels:
-        """The kernels' builds for the current records (chosen again if one was replaced:
-        ``max_cycles`` replaces the task record)."""
+        """The kernels' builds for the current records (chosen again if one was replaced).
+
+        ``max_cycles`` replaces the task record.
+        """
         records = (self.batch, self.setup, self.spec, self.task)
         if self._kernels is None or not self._kernels.owns(records):
             self._kernels = StepKernels(records)
         return self._kernels
 
     def step_arguments(self, frozen, actions, size: int) -> tuple[StepOutput, tuple]:
-        """Fresh outputs and the arguments of the step kernels after the chunk bounds
-        (``frozen`` and ``actions`` made C-contiguous bool and float64: a compiled build
-        is chosen once for these types, see :class:`StepKernels`)."""
+        """Fresh outputs and the arguments of the step kernels after the chunk bounds.
+
+        ``frozen`` and ``actions`` made C-contiguous bool and float64: a compiled build is
+        chosen once for these types, see :class:`StepKernels`.
+        """
         b = self.n_copies
         n = self.scenario.n_agents
         out = StepOutput(
@@ -161,9 +172,11 @@ class StepEngine:
         return out, (inputs, *self.batch, *self.setup, self.spec, self.task, out)
 
     def start(self, copies, obs: np.ndarray, given: bool = False) -> np.ndarray:
-        """New episodes in ``copies`` (their first observations into ``obs`` (B, N, size));
+        """New episodes in ``copies``, their first observations into ``obs`` (B, N, size).
+
         ``given``: their ``state.init`` rows hold validated initial states (streams past the
-        formation draw). Returns the failed flags (a formation could not be drawn)."""
+        formation draw). Returns the failed flags (a formation could not be drawn).
+        """
         idx = np.ascontiguousarray(copies, dtype=np.int64)
         failed = np.zeros(len(idx), dtype=bool)
         if len(idx):

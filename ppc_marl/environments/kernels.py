@@ -33,9 +33,10 @@ _helpers: dict[str, subprocess.Popen] = {}  # obs dtype -> the helper compiling 
 
 
 class StepKernels:
-    """The builds one engine calls, chosen for its ``records`` (its batch, setup, sampling
-    spec and task record, which it may replace but whose arrays never change type):
-    :meth:`owns` tells whether they are still the engine's.
+    """The builds one engine calls, chosen for its ``records``.
+
+    Its batch, setup, sampling spec and task record, which it may replace but whose arrays
+    never change type: :meth:`owns` tells whether they are still the engine's.
 
     The serial step is chosen at the first step, the episode start again whenever the
     caller's observation buffer has another layout. :meth:`parallel_ready` says whether
@@ -65,8 +66,11 @@ class StepKernels:
         return all(a is b for a, b in zip(records, self._records, strict=True))
 
     def step(self, args):
-        """The serial step's build for ``args`` (the step kernels' arguments after the
-        chunk bounds, :meth:`StepEngine.step_arguments`)."""
+        """The serial step's build for ``args``.
+
+        The step kernels' arguments after the chunk bounds
+        (:meth:`StepEngine.step_arguments`).
+        """
         if self.serial is None:
             self.serial = choose(step_range, (0, 1, *args))
             self.compiled = self.serial is not step_range
@@ -82,9 +86,11 @@ class StepKernels:
         return self._start[1]
 
     def parallel_ready(self, args) -> bool:
-        """Whether the JIT parallel step runs without compiling: in this process or the
-        on-disk cache. If not, a helper process compiles it (once per process and dtype);
-        its result is loaded at the first call after the helper has ended."""
+        """Whether the JIT parallel step runs without compiling: in this process or the disk cache.
+
+        If not, a helper process compiles it (once per process and dtype); its result is
+        loaded at the first call after the helper has ended.
+        """
         if self._parallel or self._failed:
             return self._parallel
         dtype = args[-1].obs.dtype.name
@@ -141,9 +147,11 @@ def _start_helper(dtype: str) -> subprocess.Popen:
 
 
 def compile_parallel_step(dtype: str, expected_hash: str | None = None) -> None:
-    """Compile (or load) the JIT parallel step for observations of ``dtype`` into the
-    cache, holding a file lock in the cache directory while doing so; refuse when the
-    imported sources are not the ones of ``expected_hash`` (the caller's)."""
+    """Compile (or load) the JIT parallel step for observations of ``dtype`` into the cache.
+
+    A file lock in the cache directory is held while doing so; refuse when the imported
+    sources are not the ones of ``expected_hash`` (the caller's).
+    """
     if expected_hash is not None and source_hash() != expected_hash:
         raise RuntimeError(
             f"the helper imported other sources ({source_hash()}, not {expected_hash})"

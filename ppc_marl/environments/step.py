@@ -112,8 +112,10 @@ def _clear(b, out) -> None:
 
 @kernel(inline=True)
 def _step(b, actions, batch, setup, task, out, w, scratch) -> None:
-    """One control period of copy ``b`` with its actions (N, 6) (see the module
-    docstring); ``scratch`` (2, N, 6): normalized actions; costs and clipping flags."""
+    """One control period of copy ``b`` with its actions (N, 6) (see the module docstring).
+
+    ``scratch`` (2, N, 6): normalized actions; costs and clipping flags.
+    """
     state, monitor, physics = batch.state, batch.monitor, setup.physics
     x = state.x[b]
     norm, costs, sat = scratch[0], scratch[1, :, 0], scratch[1, :, 1]
@@ -178,12 +180,14 @@ def _step(b, actions, batch, setup, task, out, w, scratch) -> None:
 def step_range(
     lo, hi, inputs, plant, state, monitor, topo, design, physics, spec, task, out
 ) -> None:
-    """Copies ``lo .. hi - 1`` (serial): one control period each with its raw actions,
-    or only an observation where frozen (``inputs``: :class:`StepInput`); under
+    """Copies ``lo .. hi - 1`` (serial): one control period each with its raw actions.
+
+    Or only an observation where frozen (``inputs``: :class:`StepInput`); under
     ``task.autoreset`` a copy that finished starts its next episode (``spec``: the
-    scenario's :class:`~ppc_marl.core.records.SamplingSpec`). The records come unpacked
-    (a ``Batch`` and a ``Setup``): numba's ``prange`` cannot pass nested records to
-    :func:`step_parallel`'s body."""
+    scenario's :class:`~ppc_marl.core.records.SamplingSpec`). The records come unpacked (a
+    ``Batch`` and a ``Setup``): numba's ``prange`` cannot pass nested records to
+    :func:`step_parallel`'s body.
+    """
     batch, setup = Batch(plant, state, monitor), Setup(topo, design, physics)
     n = batch.state.x.shape[1]
     w = make_work(n, setup.topo.ends.shape[0], setup.topo.max_degree)
@@ -220,8 +224,10 @@ def step_range(
 def step_parallel(
     n_chunks, inputs, plant, state, monitor, topo, design, physics, spec, task, out
 ) -> None:
-    """:func:`step_range` with ``n_chunks`` chunks of copies spread over the cores (the
-    parallel body is only that call: the writes happen in the serial kernel)."""
+    """:func:`step_range` with ``n_chunks`` chunks of copies spread over the cores.
+
+    The parallel body is only that call: the writes happen in the serial kernel.
+    """
     nb = inputs.frozen.shape[0]
     for ch in prange(n_chunks):
         step_range(
@@ -242,10 +248,12 @@ def step_parallel(
 
 @kernel
 def start_range(copies, given, spec, batch, setup, task, obs, failed) -> None:
-    """A new episode in each copy of ``copies`` (K,) int64 and its first observation in
-    ``obs`` (B, N, size); ``given``: ``state.init`` of those copies holds their initial
-    states (validated, streams past the formation draw); ``failed`` (K,) bool is set
-    where no valid formation was found."""
+    """A new episode in each copy of ``copies`` (K,) int64, its first observation in ``obs``.
+
+    ``obs`` is (B, N, size); ``given``: ``state.init`` of those copies holds their initial
+    states (validated, streams past the formation draw); ``failed`` (K,) bool is set where
+    no valid formation was found.
+    """
     n = batch.state.x.shape[1]
     w = make_work(n, setup.topo.ends.shape[0], setup.topo.max_degree)
     for k in range(copies.shape[0]):

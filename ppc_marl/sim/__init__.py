@@ -1,2 +1,5 @@
-"""The compiled closed loop of one copy: monitor, episode starts, the ZOH / RK4 /
-adaptive integrators and the controller plug-in point (:mod:`ppc_marl.sim.laws`)."""
+"""The compiled closed loop of one copy.
+
+Monitor, episode starts, the ZOH / RK4 / adaptive integrators and the controller plug-in
+point (:mod:`ppc_marl.sim.laws`).
+"""

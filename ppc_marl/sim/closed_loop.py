@@ -148,16 +148,20 @@ def saturate(u, u_max) -> int:
 
 @kernel(inline=True)
 def count_evaluation(u, held, u_max, counts) -> None:
-    """Saturate one evaluation's ``u`` (N, 6) in place and count it in one copy's
-    ``counts`` (:func:`count_saturated`)."""
+    """Saturate one evaluation's ``u`` (N, 6) in place and count it in one copy's ``counts``.
+
+    See :func:`count_saturated`.
+    """
     count_saturated(saturate(u, u_max), held, counts)
 
 
 @kernel(inline=True)
 def count_saturated(nsat, held, counts) -> None:
-    """Count one controller evaluation in one copy's ``counts``: its ``nsat`` clipped
-    components and the errors its law held at a bound (``held`` (3,): distance,
-    orientation, own)."""
+    """Count one controller evaluation in one copy's ``counts``.
+
+    Its ``nsat`` clipped components and the errors its law held at a bound (``held`` (3,):
+    distance, orientation, own).
+    """
     counts[Count.SAT_COMPONENTS] += nsat
     counts[Count.EVALS] += 1
     if nsat > 0:
@@ -179,8 +183,10 @@ def _add_u2(u, dt, counts) -> None:
 
 @kernel(inline=True)
 def draw_gust(state, b, plant, physics, noise) -> None:
-    """Advance copy ``b``'s held gust over one period, noise (N, 6) from its own stream;
-    ``plant`` (N, PLANT.width) are the copy's parameters."""
+    """Advance copy ``b``'s held gust over one period, noise (N, 6) from its own stream.
+
+    ``plant`` (N, PLANT.width) are the copy's parameters.
+    """
     if physics.gust_decay < 0.0:
         return
     st = state.stream[b]
@@ -192,11 +198,13 @@ def draw_gust(state, b, plant, physics, noise) -> None:
 
 @kernel(internal=True)
 def _start_sinusoid(plant, t0, dt, amp) -> None:
-    """Sinusoid factors ``A sin(omega_c t)`` of a period of held RK4 steps: row 0 at
-    ``t0``, and the rotation state ``sin, cos`` of ``omega_c t0`` (rows ``A_SIN``,
+    """Sinusoid factors ``A sin(omega_c t)`` of a period of held RK4 steps.
+
+    Row 0 at ``t0``, and the rotation state ``sin, cos`` of ``omega_c t0`` (rows ``A_SIN``,
     ``A_COS``) and of half a step (``A_SIN_H``, ``A_COS_H``) from which
-    :func:`_advance_sinusoid` steps the later half-step times by the angle-addition
-    formula: four trigonometric calls per agent and period instead of two per step."""
+    :func:`_advance_sinusoid` steps the later half-step times by the angle-addition formula:
+    four trigonometric calls per agent and period instead of two per step.
+    """
     for i in range(amp.shape[1]):
         w_c = plant[i, P_FREQ]
         amp[A_SIN, i] = math.sin(w_c * t0)
@@ -219,10 +227,12 @@ def _advance_sinusoid(plant, amp, row) -> None:
 
 @kernel(inline=True)
 def _rk4_held(x, t, dt, plant, gust, physics, w, have_euler) -> None:
-    """One classical RK4 step of ``x`` with the action ``w.act[U]`` held; stage 1 reuses
-    ``w.euler`` when ``have_euler`` (else fills it), stages 2-4 derive their angles from
-    it; ``w.amp[0]`` holds the factors at ``t``. The result is left in ``x``, not
-    normalized, and the step's start in ``w.stage[XS]``."""
+    """One classical RK4 step of ``x`` with the action ``w.act[U]`` held.
+
+    Stage 1 reuses ``w.euler`` when ``have_euler`` (else fills it), stages 2-4 derive their
+    angles from it; ``w.amp[0]`` holds the factors at ``t``. The result is left in ``x``,
+    not normalized, and the step's start in ``w.stage[XS]``.
+    """
     k, xs, u = w.stage, w.stage[XS], w.act[U]
     g = physics.gravity
     _advance_sinusoid(plant, w.amp, 1)
@@ -247,8 +257,10 @@ def _rk4_held(x, t, dt, plant, gust, physics, w, have_euler) -> None:
 # ---------------------------------------------------------------------- the law, per team
 @kernel(internal=True)
 def team_act(x, t, params, mem_b, setup, w) -> None:
-    """Every agent's law at state ``x`` (N, NX) and time ``t``: ``w.act[U]`` (N, 6), each
-    from its local view alone; ``w.held[0]`` counts the errors held at a bound."""
+    """Every agent's law at state ``x`` (N, NX) and time ``t``: ``w.act[U]`` (N, 6).
+
+    Each from its local view alone; ``w.held[0]`` counts the errors held at a bound.
+    """
     edge_errors(x, t, setup.topo, setup.design, w.euler, w.err)
     held = w.held[0]
     fill1(held, 0.0)
@@ -269,8 +281,10 @@ def team_init(x, t, params, mem_b, setup, w) -> None:
 
 @kernel(internal=True)
 def _own_margins(x, t, params, mem_b, setup, w, out) -> None:
-    """The controller's own margin of every agent at ``(x, t)`` into ``out`` (N,), from
-    the errors of ``x`` already in ``w``."""
+    """The controller's own margin of every agent at ``(x, t)`` into ``out`` (N,).
+
+    From the errors of ``x`` already in ``w``.
+    """
     for i in range(x.shape[0]):
         ns = gather_view(x, i, setup.topo, setup.design, w.err, w.euler, w.local)
         m = law_margin(ns, w.local, t, params, i, mem_b[i])
@@ -279,9 +293,11 @@ def _own_margins(x, t, params, mem_b, setup, w, out) -> None:
 
 @kernel(internal=True)
 def track_own(x, t, b, law, setup, monitor, w) -> bool:
-    """Bookkeeping of the controller's own envelope (PPC: the velocity level) at ``x``,
-    after :func:`~ppc_marl.sim.monitor.track` left ``x``'s errors in ``w``. Returns
-    whether it is left at ``x``."""
+    """Bookkeeping of the controller's own envelope (PPC: the velocity level) at ``x``.
+
+    After :func:`~ppc_marl.sim.monitor.track` left ``x``'s errors in ``w``. Returns whether
+    it is left at ``x``.
+    """
     ma = monitor.agent[b]
     m = w.amp[A_SCRATCH]  # scratch (N,)
     _own_margins(x, t, law.params, law.mem[b], setup, w, m)
@@ -299,9 +315,11 @@ def track_own(x, t, b, law, setup, monitor, w) -> bool:
 # ---------------------------------------------------------------------- fixed steps
 @kernel(internal=True)
 def held_step(x, t, plant, gust, setup, monitor, b, w, have_euler) -> bool:
-    """One physics step ``[t, t + dt]`` of copy ``b``'s state ``x`` with the action
-    ``w.act[U]`` held, then its bookkeeping; False when the state diverged (the copy is
-    then marked and stops). ``have_euler``: ``w.euler`` holds the angles of ``x``."""
+    """One physics step ``[t, t + dt]`` of copy ``b``'s state ``x``, then its bookkeeping.
+
+    The action ``w.act[U]`` is held; False when the state diverged (the copy is then marked
+    and stops). ``have_euler``: ``w.euler`` holds the angles of ``x``.
+    """
     counts = monitor.counts[b]
     dt = setup.physics.dt
     _add_u2(w.act[U], dt, counts)
@@ -319,9 +337,11 @@ def held_step(x, t, plant, gust, setup, monitor, b, w, have_euler) -> bool:
 
 @kernel(internal=True)
 def held_period(b, t0, batch, setup, w) -> bool:
-    """One control period of copy ``b`` with the action ``w.act[U]`` (N, 6) [N, N m] held
-    for K RK4 steps of ``dt`` (what an env step does), bookkeeping after every step. The
-    gust is not advanced here. False when the state diverged."""
+    """One control period of copy ``b`` with the action ``w.act[U]`` (N, 6) [N, N m] held.
+
+    Held for K RK4 steps of ``dt`` (what an env step does), bookkeeping after every step.
+    The gust is not advanced here. False when the state diverged.
+    """
     x, plant, gust = batch.state.x[b], batch.plant[b], batch.state.gust[b]
     dt = setup.physics.dt
     _start_sinusoid(plant, t0, dt, w.amp)
@@ -333,8 +353,10 @@ def held_period(b, t0, batch, setup, w) -> bool:
 
 @kernel(internal=True)
 def _zoh_period(b, t0, law, own, batch, setup, w) -> bool:
-    """The ZOH method's period: the law at its start, saturated and counted, held for K
-    steps; under ``own`` the law's own envelope is tracked after every step."""
+    """The ZOH method's period: the law at its start, saturated and counted, held for K steps.
+
+    Under ``own`` the law's own envelope is tracked after every step.
+    """
     x, plant, gust = batch.state.x[b], batch.plant[b], batch.state.gust[b]
     physics, monitor = setup.physics, batch.monitor
     team_act(x, t0, law.params, law.mem[b], setup, w)
@@ -350,9 +372,11 @@ def _zoh_period(b, t0, law, own, batch, setup, w) -> bool:
 
 @kernel(internal=True)
 def _stage(x, t, st, b, law, batch, setup, w) -> int:
-    """Stage ``st`` of the closed loop at ``(x, t)``: the law, saturated, then
-    ``w.stage[st] = f(x, u, t)``; ``w.held[0]`` holds the stage's holds. Returns the
-    number of clipped components."""
+    """Stage ``st`` of the closed loop at ``(x, t)``: the law, saturated, then the derivative.
+
+    ``w.stage[st] = f(x, u, t)``; ``w.held[0]`` holds the stage's holds. Returns the number
+    of clipped components.
+    """
     team_act(x, t, law.params, law.mem[b], setup, w)
     nsat = saturate(w.act[U], setup.physics.u_max)
     plant = batch.plant[b]
@@ -364,8 +388,10 @@ def _stage(x, t, st, b, law, batch, setup, w) -> int:
 
 @kernel(internal=True)
 def _rk4_period(b, t0, law, own, batch, setup, w) -> bool:
-    """One control period of fixed RK4 steps with the law at every stage, every
-    evaluation (and hold) counted. False when the state diverged."""
+    """One control period of fixed RK4 steps with the law at every stage.
+
+    Every evaluation (and hold) counted. False when the state diverged.
+    """
     x = batch.state.x[b]
     physics, monitor = setup.physics, batch.monitor
     counts = monitor.counts[b]
@@ -428,8 +454,10 @@ def _error_norm(x0, x1, h, k, rtol, atol) -> float:
 
 @kernel(internal=True)
 def _edge_worst(err, design):
-    """The smallest normalized margin over every edge's distance and orientation level
-    (from ``err``), and where: ``(margin, level (0: p, 1: q), edge)``."""
+    """The smallest normalized margin over every edge's distance and orientation level.
+
+    From ``err``, and where: ``(margin, level (0: p, 1: q), edge)``.
+    """
     best, kind, idx = math.inf, 0, 0
     for k in range(err.shape[0]):
         mp, mq = edge_margins(
@@ -451,10 +479,12 @@ def _edge_worst(err, design):
 
 @kernel(internal=True)
 def _declare_exit(t, b, own_m, setup, monitor, w) -> None:
-    """The true solution of copy ``b`` leaves an envelope right after ``t``: the envelope
-    closest to its bound at the current state (an edge's distance or orientation level,
-    from ``w.err``, or an agent's own level, margins ``own_m`` (N,)) is marked left at
-    ``t`` with margin 0, and the copy's run ends."""
+    """The true solution of copy ``b`` leaves an envelope right after ``t``: mark it, end the run.
+
+    The envelope closest to its bound at the current state (an edge's distance or
+    orientation level, from ``w.err``, or an agent's own level, margins ``own_m`` (N,)) is
+    marked left at ``t`` with margin 0, and the copy's run ends.
+    """
     best, kind, idx = _edge_worst(w.err, setup.design)
     for i in range(own_m.shape[0]):
         if own_m[i] < best:
@@ -484,12 +514,14 @@ def _clear_holds(row) -> None:
 
 @kernel(internal=True)
 def _dp_stages(x, t, h, first, stop_at_hold, b, law, batch, setup, w) -> int:
-    """Dormand-Prince stages ``first .. 6`` of a step of size ``h`` from ``(x, t)`` into
-    ``w.stage`` (stage 0's action into ``w.act[U0]``, its clipped-component count into
-    ``w.held[1, 3]``; stage 6's, at the step's end, stay in ``w.act[U]`` and
-    ``w.held[0, 3]``, for the next step's stage 0); ``w.held[1, :3]`` adds their holds.
-    Returns the first stage that needed a hold (-1: none); ``stop_at_hold`` skips the
-    remaining stages then."""
+    """Dormand-Prince stages ``first .. 6`` of a step of size ``h`` from ``(x, t)``.
+
+    Into ``w.stage`` (stage 0's action into ``w.act[U0]``, its clipped-component count into
+    ``w.held[1, 3]``; stage 6's, at the step's end, stay in ``w.act[U]`` and ``w.held[0,
+    3]``, for the next step's stage 0); ``w.held[1, :3]`` adds their holds. Returns the
+    first stage that needed a hold (-1: none); ``stop_at_hold`` skips the remaining stages
+    then.
+    """
     held_at = -1
     counts = batch.monitor.counts[b]
     for st in range(first, 7):
@@ -600,8 +632,10 @@ def _adaptive_period(b, t0, h, law, batch, setup, plan, w):
 # ---------------------------------------------------------------------- one copy, a run
 @kernel(internal=True)
 def _record(r, b, t, x, law, setup, rec, w, ctrl) -> None:
-    """Sample ``r`` of copy ``b``: its state and the (saturated) action at ``(x, t)``;
-    ``ctrl`` recomputes the law's action there (not counted), else ``w.act[U]`` is used."""
+    """Sample ``r`` of copy ``b``: its state and the (saturated) action at ``(x, t)``.
+
+    ``ctrl`` recomputes the law's action there (not counted), else ``w.act[U]`` is used.
+    """
     if r >= rec.x.shape[0]:
         return
     if ctrl:
@@ -668,10 +702,12 @@ def _advance_copy(b, law, batch, setup, plan, rec, w) -> None:
 def closed_loop(
     lo, hi, params, mem, plant, state, monitor, topo, design, physics, plan, rec
 ) -> None:
-    """Copies ``lo .. hi - 1`` in closed loop with the law whose parameters are
-    ``params`` (see the module docstring), one after another. The records come unpacked
-    (a ``Law``, a ``Batch``, a ``Setup``): numba's ``prange`` cannot pass nested records
-    to :func:`closed_loop_parallel`'s body."""
+    """Copies ``lo .. hi - 1`` in closed loop with the law of ``params``, one after another.
+
+    See the module docstring. The records come unpacked (a ``Law``, a ``Batch``, a
+    ``Setup``): numba's ``prange`` cannot pass nested records to
+    :func:`closed_loop_parallel`'s body.
+    """
     law, batch, setup = Law(params, mem), Batch(plant, state, monitor), Setup(topo, design, physics)
     w = make_work(state.x.shape[1], topo.ends.shape[0], topo.max_degree)
     for b in range(lo, hi):
@@ -682,8 +718,10 @@ def closed_loop(
 def closed_loop_parallel(
     n_chunks, params, mem, plant, state, monitor, topo, design, physics, plan, rec
 ) -> None:
-    """:func:`closed_loop` with ``n_chunks`` chunks of copies spread over the cores (each
-    chunk's writes happen in the serial kernel, as numba's ``prange`` needs)."""
+    """:func:`closed_loop` with ``n_chunks`` chunks of copies spread over the cores.
+
+    Each chunk's writes happen in the serial kernel, as numba's ``prange`` needs.
+    """
     nb = state.x.shape[0]
     for c in prange(n_chunks):
         closed_loop(
@@ -704,10 +742,12 @@ def closed_loop_parallel(
 
 @kernel
 def team_eval(what, x, t, params, mem_b, setup, w, out) -> None:
-    """One team at ``(x, t)``, for callers outside the loop (the solve_ivp reference):
+    """One team at ``(x, t)``, for callers outside the loop (the solve_ivp reference).
+
     ``what`` 0 sets the memory ``mem_b`` (N, width), 1 writes the actions (unsaturated,
-    holds in ``w.held[0]``) into ``out`` (N, 6), 2 the own-envelope margins into
-    ``out[:, 0]``."""
+    holds in ``w.held[0]``) into ``out`` (N, 6), 2 the own-envelope margins into ``out[:,
+    0]``.
+    """
     if what == 0:
         team_init(x, t, params, mem_b, setup, w)
     elif what == 1:

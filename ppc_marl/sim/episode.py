@@ -63,8 +63,11 @@ def start_copy(b, given, spec, batch, setup, w) -> bool:
 
 @kernel
 def start_copies(copies, given, spec, batch, setup, failed) -> None:
-    """:func:`start_copy` for every copy in ``copies`` (K,) int64; ``failed`` (K,) is set
-    where no formation was found. Serial: a few microseconds per copy."""
+    """:func:`start_copy` for every copy in ``copies`` (K,) int64.
+
+    ``failed`` (K,) is set where no formation was found. Serial: a few microseconds per
+    copy.
+    """
     w = make_work(batch.state.x.shape[1], setup.topo.ends.shape[0], setup.topo.max_degree)
     for k in range(copies.shape[0]):
         failed[k] = not start_copy(copies[k], given, spec, batch, setup, w)

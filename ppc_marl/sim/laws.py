@@ -1,5 +1,6 @@
-"""The plug-in point of controllers: three calls that the compiled loop makes, resolved at
-compile time by the type of the controller's parameter record.
+"""The plug-in point of controllers: three calls that the compiled loop makes.
+
+They are resolved at compile time by the type of the controller's parameter record.
 
 A controller module registers its ``Params`` class here (:data:`LAWS`, done by the
 registry in :mod:`ppc_marl.controllers`); a kernel that calls :func:`law_act` with a
@@ -42,14 +43,17 @@ def _module(params_type):
 
 
 def law_init(ns, view, t, params, i, mem):  # pragma: no cover - resolved by the overload
+    """The controller's ``init`` for ``params``' type (compiled callers only)."""
     raise NotImplementedError
 
 
 def law_act(ns, view, t, params, i, mem, u, held):  # pragma: no cover
+    """The controller's ``act`` for ``params``' type (compiled callers only)."""
     raise NotImplementedError
 
 
 def law_margin(ns, view, t, params, i, mem):  # pragma: no cover
+    """The controller's ``margin`` for ``params``' type (compiled callers only)."""
     raise NotImplementedError
 
 

@@ -139,8 +139,10 @@ def track(x, t, b, setup, monitor, w, euler_known) -> bool:
 
 @kernel(inline=True)
 def mark_diverged(monitor, b, t) -> None:
-    """Copy ``b``'s state became non-finite or degenerate at time ``t``: it failed every
-    envelope from here on (its margins are minus infinity)."""
+    """Copy ``b``'s state became non-finite or degenerate at time ``t``: it failed.
+
+    It failed every envelope from here on (its margins are minus infinity).
+    """
     me = monitor.edge[b]
     monitor.counts[b, Count.DIVERGED] = 1.0
     for k in range(me.shape[0]):
@@ -157,8 +159,10 @@ def mark_diverged(monitor, b, t) -> None:
 
 @kernel
 def margins_at(x, t, setup, w, mp, mq) -> None:
-    """Every edge's distance and orientation margins at ``(x, t)`` into ``mp``, ``mq`` (M,)
-    (no bookkeeping; for callers outside the loop)."""
+    """Every edge's distance and orientation margins at ``(x, t)`` into ``mp``, ``mq`` (M,).
+
+    No bookkeeping; for callers outside the loop.
+    """
     design = setup.design
     err = w.err
     edge_errors(x, t, setup.topo, design, w.euler, err)

@@ -1,5 +1,7 @@
-"""Work arrays of the compiled closed loop (one set per chunk of copies, reused) and the
-plan of one call."""
+"""Work arrays of the compiled closed loop and the plan of one call.
+
+One set of work arrays per chunk of copies, reused.
+"""
 
 from __future__ import annotations
 
@@ -52,8 +54,10 @@ class LoopPlan(NamedTuple):
 
 
 class Recording(NamedTuple):
-    """State and action every ``every`` periods: R = ceil(n_periods / every) + 1 rows
-    (the last one the final state); ``every = 0`` records nothing."""
+    """State and action every ``every`` periods: R = ceil(n_periods / every) + 1 rows.
+
+    The last one the final state; ``every = 0`` records nothing.
+    """
 
     every: int
     x: np.ndarray  # (R, B, N, NX)
