@@ -146,3 +146,32 @@ def test_sampling_bound_reports_what_limits_it():
         ppc_marl.sampling_bound("default", disturbance_scale=-1.0)
     with pytest.raises(ValueError, match="pitch_max"):
         ppc_marl.sampling_bound("default", pitch_max=2.0)
+
+
+def test_guarantee_map_draws_what_is_proven(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ppc_marl.viz.plotting import _draw_proven, _proven_periods, guarantee_map_figure
+
+    scn = ppc_marl.load_scenario("default")
+    periods, scales = [0.01, 0.02, 0.04, 0.08, 0.16], [0.0, 1.0]
+    proven = _proven_periods(scn, scales)
+    assert proven["T_u"] == pytest.approx(0.045) and proven["T*"] == {0.0: 0.0, 1.0: 0.0}
+    fig, ax = plt.subplots()
+    _draw_proven(ax, "ppc", periods, scales, proven)
+    # T_u = 45 ms between the 40 ms (row 2) and 80 ms (row 3) rows, on a log scale
+    (line,) = ax.lines
+    assert line.get_ydata()[0] == pytest.approx(2 + math.log(45 / 40) / math.log(2))
+    fig2, ax2 = plt.subplots()
+    _draw_proven(ax2, "shield(zero)", periods, scales, proven)
+    assert not ax2.lines and "no period proven" in ax2.texts[0].get_text()
+    plt.close(fig)
+    plt.close(fig2)
+    rows = [
+        {"policy": p, "control_period": t, "disturbance_scale": s, "violation_rate": 0.0}
+        for p in ("ppc", "ppc_sd") for t in periods for s in scales
+    ]  # fmt: skip
+    assert guarantee_map_figure(rows, tmp_path / "map.png", scn).stat().st_size > 0

@@ -268,7 +268,7 @@ def evaluation_figures(summary: dict, records: dict, map_rows: list, scenario, o
     for scn_name, per in summary.items():
         made.append(satisfaction_figure(per, scn_name, out / f"satisfaction_{scn_name}.png"))
     if map_rows:
-        made.append(guarantee_map_figure(map_rows, out / "guarantee_map.png"))
+        made.append(guarantee_map_figure(map_rows, out / "guarantee_map.png", scenario))
     return made
 
 
@@ -335,9 +335,47 @@ def satisfaction_figure(summaries: dict, scenario_name: str, path) -> Path:
     return Path(path)
 
 
-def guarantee_map_figure(map_rows: list, path) -> Path:
+def _proven_periods(scenario, scales) -> dict:
+    """What is proven on ``scenario`` per disturbance scale: PPC's T_u (above it PPC's
+    sampled velocity loop diverges) and ``ppc_sd``'s sufficient T* (0: none proven)."""
+    from ..controllers.sampled_bound import ppc_unstable_period
+    from ..controllers.sampling_period import sampling_bound
+
+    t_star = {s: sampling_bound(scenario, "ppc_sd", s).period for s in scales}
+    return {"T_u": ppc_unstable_period(scenario).period, "T*": t_star}
+
+
+def _draw_proven(ax, pol: str, periods, scales, proven) -> None:
+    """PPC's T_u as a dashed line, ``ppc_sd``'s T* per scale (or the note that none is
+    proven) on a guarantee-map panel whose rows are ``periods``."""
+    rows = np.log(periods)
+
+    def row_of(t):
+        return float(np.interp(np.log(t), rows, np.arange(len(periods))))
+
+    name = pol.lower()
+    if name == "ppc":
+        tu = proven["T_u"]
+        if periods[0] <= tu <= periods[-1]:
+            ax.axhline(row_of(tu), color="k", ls="--", lw=1.2)
+            ax.text(len(scales) - 0.5, row_of(tu), "T_u: diverges above (proven) ",
+                    ha="right", va="bottom", fontsize=7)  # fmt: skip
+    elif name == "ppc_sd" or name.startswith("shield("):
+        t_star = [proven["T*"][s] for s in scales]
+        if max(t_star) > 0.0:
+            ys = [row_of(max(t, periods[0])) for t in t_star]
+            ax.step(np.arange(len(scales)), ys, where="mid", color="k", lw=1.2)
+        else:
+            ax.text(len(scales) / 2 - 0.5, -0.45, "T* = 0: no period proven",
+                    ha="center", va="bottom", fontsize=7)  # fmt: skip
+
+
+def guarantee_map_figure(map_rows: list, path, scenario=None) -> Path:
     """One heat map per policy (control period x disturbance scale, the violation rate
-    written in each cell), three to five to a row, labels inside the picture."""
+    written in each cell), three to five to a row, labels inside the picture. With the
+    map's ``scenario``, what is proven is drawn on it: PPC's T_u and ``ppc_sd``'s (and the
+    shielded policies') sufficient period T* per scale (:func:`ppc_marl.sampling_bound`).
+    Returns ``path``."""
     pols = list(dict.fromkeys(r["policy"] for r in map_rows))
     # 3 to 5 panels to a row, the fewest empty places (then the most columns)
     ncols = min(len(pols), min(range(5, 2, -1), key=lambda c: -len(pols) % c))
@@ -351,6 +389,8 @@ def guarantee_map_figure(map_rows: list, path) -> Path:
     )
     for ax in axes.flat[len(pols) :]:
         fig.delaxes(ax)
+    all_scales = sorted({r["disturbance_scale"] for r in map_rows})
+    proven = None if scenario is None else _proven_periods(scenario, all_scales)
     for ax, pol in zip(axes.flat, pols, strict=False):  # more axes than policies
         mine = [r for r in map_rows if r["policy"] == pol]
         periods = sorted({r["control_period"] for r in mine})
@@ -366,6 +406,8 @@ def guarantee_map_figure(map_rows: list, path) -> Path:
         for i in range(len(periods)):
             for j in range(len(scales)):
                 ax.text(j, i, f"{grid[i, j]:.2f}", ha="center", va="center", fontsize=8)
+        if proven is not None and len(periods) > 1:
+            _draw_proven(ax, pol, periods, scales, proven)
     fig.colorbar(im, ax=axes.flat[: len(pols)], label="violation rate", shrink=0.9)
     fig.suptitle("Guarantee map: fraction of episodes that left an envelope")
     fig.savefig(path, dpi=100)
