@@ -227,6 +227,7 @@ def cmd_evaluate(args) -> int:
         plots=not args.no_plots,
         on_error=args.on_error,
         backend=args.backend + (f":{args.address}" if args.address else ""),
+        resume=args.resume,
     )
     print((Path(args.out) / "summary.md").read_text())
     print(f"wrote {args.out}/: {', '.join(res['files'])} ({time.perf_counter() - t0:.0f} s)")
@@ -516,8 +517,8 @@ def _add_evaluate_command(sub, controllers: list) -> None:
         "--backend",
         choices=["local", "ray"],
         default="local",
-        help="ray: every (scenario, policy) and map cell as a Ray task (the rllib extra) "
-        "(default: %(default)s)",
+        help="ray: every (scenario, policy) and map cell as a Ray task (the rllib extra), run "
+        "again if its worker dies (default: %(default)s)",
     )
     se.add_argument(
         "--address",
@@ -526,6 +527,13 @@ def _add_evaluate_command(sub, controllers: list) -> None:
     )
     se.add_argument(
         "--no-plots", action="store_true", help="write no figures (default: write them)"
+    )
+    se.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue a run that did not end (killed, say) in the same --out: reuse the "
+        "finished (scenario, policy) and map cells it kept in OUT/partial whose inputs match, "
+        "compute the rest; the files end as an uninterrupted run's (default: off, start over)",
     )
     se.set_defaults(func=cmd_evaluate)
 

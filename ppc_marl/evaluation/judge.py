@@ -19,6 +19,7 @@ import numpy as np
 from ..controllers import default_policies
 from ..environments.batch import FormationBatchEnv
 from ..scenario import Scenario, load_scenario
+from .partial import PartialResults, scenario_fingerprint
 from .policy_spec import PolicyMismatch, resolve_policy
 from .report import COLUMNS, EvaluationReport, evaluate, markdown_table
 
@@ -49,6 +50,12 @@ def _map_cell(args):
     return report.policy, period, scale, float(viol)
 
 
+def _map_cell_at(item):
+    """``(i, _map_cell(cell))`` of ``item = (i, cell)`` (cells finishing in any order)."""
+    i, cell = item
+    return i, _map_cell(cell)
+
+
 def guarantee_map(
     policies,
     scenario: str,
@@ -58,29 +65,50 @@ def guarantee_map(
     workers: int = 2,
     progress=None,
     backend: str = "local",
+    *,
+    partial: PartialResults | None = None,
 ) -> list[dict]:
     """Violation rate (fraction of episodes leaving an envelope) over a grid of control
     periods [s] and disturbance scales, per policy; cells spread over ``workers`` processes
     (``backend="local"``) or over Ray tasks (``"ray"``, Ray initialized by the caller).
+    With ``partial``, each cell is written there as it finishes, and a matching cell
+    already there is reused (see :mod:`ppc_marl.evaluation.partial`).
     """
     seeds = list(seeds)
     if seeds != list(range(seeds[0], seeds[0] + len(seeds))):
         raise ValueError("guarantee_map: seeds must be consecutive")
     cells = [(p, scenario, t, s, seeds) for p in policies for t in periods for s in scales]
-    out = []
+    out = [None] * len(cells)
+    keys = [None] * len(cells)
+    if partial is not None:
+        scn_fp = scenario_fingerprint(scenario)
+        for i, (p, _, t, s, _) in enumerate(cells):
+            keys[i] = partial.key(
+                "map", p, scenario=scn_fp, period=t, scale=s, seeds=[seeds[0], len(seeds)]
+            )
+            hit, value = partial.get(keys[i])
+            if hit:
+                out[i] = value
+        if progress:
+            progress.update(sum(v is not None for v in out))
+    todo = [i for i, v in enumerate(out) if v is None]
+
+    def finished(i, res):
+        out[i] = res
+        if partial is not None:
+            partial.put(keys[i], res)
+        if progress:
+            progress.update(1)
+
     if backend == "ray":
-        out = _ray_map(_map_cell, [(c,) for c in cells], progress)
-    elif workers > 1:
-        with worker_pool(workers) as pool:
-            for res in pool.imap(_map_cell, cells):
-                out.append(res)
-                if progress:
-                    progress.update(1)
+        _ray_map(_map_cell, [(cells[i],) for i in todo], on_done=lambda j, r: finished(todo[j], r))
+    elif workers > 1 and len(todo) > 1:
+        with worker_pool(min(workers, len(todo))) as pool:
+            for i, res in pool.imap_unordered(_map_cell_at, [(i, cells[i]) for i in todo]):
+                finished(i, res)
     else:
-        for c in cells:
-            out.append(_map_cell(c))
-            if progress:
-                progress.update(1)
+        for i in todo:
+            finished(i, _map_cell(cells[i]))
     return [
         {
             "policy": p,
@@ -92,15 +120,25 @@ def guarantee_map(
     ]
 
 
-def _ray_map(fn, arg_tuples: list, progress=None) -> list:
-    """``[fn(*args) for args in arg_tuples]`` as Ray tasks (one CPU each), in order."""
+#: How often Ray runs a task again whose worker died (killed, out of memory, its node
+#: lost): a dead worker costs only its task. A task raising is not retried.
+RAY_TASK_RETRIES = 3
+
+
+def _ray_map(fn, arg_tuples: list, progress=None, on_done=None) -> list:
+    """``[fn(*args) for args in arg_tuples]`` as Ray tasks (one CPU each, retried when
+    their worker dies), in order; ``on_done(i, result)`` as each task finishes."""
     import ray
 
-    task = ray.remote(num_cpus=1)(_in_ray_worker(fn))
+    task = ray.remote(num_cpus=1, max_retries=RAY_TASK_RETRIES)(_in_ray_worker(fn))
     refs = [task.remote(*args) for args in arg_tuples]
+    where = {ref: i for i, ref in enumerate(refs)}
     pending = list(refs)
     while pending:
         done, pending = ray.wait(pending, num_returns=1)
+        if on_done is not None:
+            for ref in done:
+                on_done(where[ref], ray.get(ref))
         if progress:
             progress.update(len(done))
     return ray.get(refs)
@@ -165,7 +203,8 @@ def find_models(root: str | Path = "baselines/models") -> tuple[list[str], Path 
     return [], None
 
 
-#: Files one evaluation writes into its output folder (a re-run replaces them all).
+#: Files one evaluation writes into its output folder (a re-run replaces them all; until
+#: it ends, the finished pieces it keeps for ``resume`` are in its ``partial`` folder).
 OUTPUT_FILES = (
     "episodes.csv",
     "violations.csv",
@@ -194,6 +233,7 @@ class _Settings:
     plots: bool
     on_error: str
     backend: str
+    resume: bool = False
 
 
 def run_evaluation(
@@ -209,6 +249,7 @@ def run_evaluation(
     plots: bool = True,
     on_error: str = "raise",
     backend: str = "local",
+    resume: bool = False,
 ) -> dict:
     """The full evaluation: tables, CSV, JSON, plots and the guarantee map under ``out``.
 
@@ -217,14 +258,20 @@ def run_evaluation(
     the shipped models (``baselines/models``). ``backend``: ``"local"`` (map cells over ``workers``
     processes) or ``"ray"`` / ``"ray:ADDRESS"`` (``ADDRESS`` ``auto`` or
     ``ray://HOST:PORT``; default a local Ray): each (scenario, policy) and each map cell is
-    a Ray task. The files written are the same for either backend and the same seeds.
+    a Ray task (run again if its worker dies). The files written are the same for either
+    backend and the same seeds.
+
+    Until the run ends, each finished (scenario, policy) and map cell is kept under
+    ``out/partial`` (:mod:`ppc_marl.evaluation.partial`); ``resume=True`` reuses those of
+    an earlier run (killed, say) whose inputs match and computes the rest, so that the files
+    written are those of an uninterrupted run. ``resume=False`` starts over.
     """
     kind, _, address = str(backend).partition(":")
     if kind not in ("local", "ray") or (kind == "local" and address):
         raise ValueError(f"backend must be 'local', 'ray' or 'ray:ADDRESS', got {backend!r}")
     settings = _Settings(
         Path(out), tuple(scenarios), policies, episodes, seed, tuple(periods), tuple(scales),
-        map_episodes, workers, plots, on_error, kind,
+        map_episodes, workers, plots, on_error, kind, bool(resume),
     )  # fmt: skip
     if kind == "local":
         return _evaluate_all(settings)
@@ -242,11 +289,12 @@ def _evaluate_all(st: _Settings) -> dict:
     if isinstance(st.episodes, bool) or int(st.episodes) < 1:
         raise ValueError(f"episodes must be >= 1, got {st.episodes!r}")
     out = _fresh_output_folder(st.out)
+    partial = PartialResults(out, st.resume)
     policies = st.policies
     if policies is None:
         policies = [*default_policies(), *find_models()[0]]
     judged, skipped = _resolve_everywhere(policies, st.scenarios)
-    reports = _judge_policies(st, judged)
+    reports = _judge_policies(st, judged, partial)
     _write_rows(out / "episodes.csv", [r for rep in reports for r in rep.episodes])
     violations = [
         {"policy": rep.policy, "scenario": rep.scenario, **v}
@@ -254,7 +302,7 @@ def _evaluate_all(st: _Settings) -> dict:
         for v in rep.violations
     ]
     _write_rows(out / "violations.csv", violations)
-    map_rows = _map_policies(st, judged[st.scenarios[0]])
+    map_rows = _map_policies(st, judged[st.scenarios[0]], partial)
     if map_rows:
         _write_rows(out / "guarantee_map.csv", map_rows)
     summary = {s: {r.policy: r.summary for r in reports if r.scenario == s} for s in st.scenarios}
@@ -271,6 +319,20 @@ def _evaluate_all(st: _Settings) -> dict:
     (out / "summary.md").write_text(_summary_markdown(st, summary, reports, skipped, map_rows))
     if st.plots:
         _write_figures(st, summary, reports, map_rows, judged[st.scenarios[0]])
+    partial.finish()
+    if st.resume:
+        print(
+            f"note: resumed {partial.reused} of {partial.wanted} finished pieces from "
+            f"{partial.root}",
+            file=sys.stderr,
+        )
+        if partial.other_source:
+            print(
+                f"note: {partial.other_source} of them were computed by another source of "
+                "ppc_marl (edited since): run without --resume if that edit changes results",
+                file=sys.stderr,
+            )
+    result["resumed"] = partial.reused
     result["files"] = sorted(p.name for p in out.iterdir() if p.is_file())
     return result
 
@@ -306,32 +368,56 @@ def _resolve_everywhere(policies: list, scenarios: tuple) -> tuple[dict, list]:
     return judged, skipped
 
 
-def _judge_policies(st: _Settings, judged: dict) -> list[EvaluationReport]:
+def _judge_policies(st: _Settings, judged: dict, partial: PartialResults) -> list[EvaluationReport]:
     """One traced :class:`EvaluationReport` per (scenario, policy), scenarios in order:
-    here one after another, or as Ray tasks."""
+    here one after another, or as Ray tasks; each kept in ``partial`` as it finishes, and
+    reused from there when it matches."""
     from tqdm import tqdm
 
-    if st.backend == "ray":
-        # compile (and cache) the kernels once here, so that the Ray workers of this
-        # machine load them instead of each compiling them at once
-        evaluate("ppc", st.scenarios[0], 1, st.seed)
-        jobs = [
-            (spec, s, st.episodes, st.seed, st.on_error)
-            for s in st.scenarios
-            for spec, _ in judged[s]
-        ]
-        with tqdm(total=len(jobs), desc="evaluate (ray)", unit="policy") as bar:
-            return _ray_map(_evaluate_spec, jobs, bar)
-    reports = []
-    for scn_name in st.scenarios:
-        for _, pol in tqdm(judged[scn_name], desc=f"evaluate {scn_name}", unit="policy"):
-            reports.append(
-                evaluate(pol, scn_name, st.episodes, st.seed, trace=True, on_error=st.on_error)
-            )
+    jobs = [(s, spec, pol) for s in st.scenarios for spec, pol in judged[s]]
+    scn_fp = {s: scenario_fingerprint(s) for s in st.scenarios}
+    keys = [
+        partial.key(
+            "report",
+            spec,
+            scenario=scn_fp[s],
+            episodes=int(st.episodes),
+            seed=int(st.seed),
+            on_error=st.on_error,
+            trace=True,
+        )  # fmt: skip
+        for s, spec, _ in jobs
+    ]
+    reports: list = [None] * len(jobs)
+    for i, key in enumerate(keys):
+        hit, value = partial.get(key)
+        if hit:
+            reports[i] = value
+    todo = [i for i, r in enumerate(reports) if r is None]
+
+    def finished(i, rep):
+        reports[i] = rep
+        partial.put(keys[i], rep)
+
+    desc = "evaluate (ray)" if st.backend == "ray" else "evaluate"
+    with tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc=desc, unit="policy") as bar:
+        if st.backend == "ray" and todo:
+            # compile (and cache) the kernels once here, so that the Ray workers of this
+            # machine load them instead of each compiling them at once
+            evaluate("ppc", st.scenarios[0], 1, st.seed)
+            args = [(jobs[i][1], jobs[i][0], st.episodes, st.seed, st.on_error) for i in todo]
+            _ray_map(_evaluate_spec, args, bar, on_done=lambda j, r: finished(todo[j], r))
+        else:
+            for i in todo:
+                s, _, pol = jobs[i]
+                finished(
+                    i, evaluate(pol, s, st.episodes, st.seed, trace=True, on_error=st.on_error)
+                )
+                bar.update(1)
     return reports
 
 
-def _map_policies(st: _Settings, judged: list) -> list[dict]:
+def _map_policies(st: _Settings, judged: list, partial: PartialResults) -> list[dict]:
     """The guarantee map's rows on the first scenario (none when it is switched off).
 
     Zero force leaves every envelope at once and is not mapped; in-memory policies cannot
@@ -345,8 +431,9 @@ def _map_policies(st: _Settings, judged: list) -> list[dict]:
     with tqdm(total=total, desc="guarantee map", unit="cell") as bar:
         map_seeds = range(10_000, 10_000 + st.map_episodes)
         return guarantee_map(
-            mapped, st.scenarios[0], st.periods, st.scales, map_seeds, st.workers, bar, st.backend
-        )
+            mapped, st.scenarios[0], st.periods, st.scales, map_seeds, st.workers, bar,
+            st.backend, partial=partial,
+        )  # fmt: skip
 
 
 def _summary_markdown(st: _Settings, summary: dict, reports, skipped, map_rows) -> str:
