@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -44,8 +46,14 @@ class FormationTorchRLEnv(EnvBase):
         The options of :func:`ppc_marl.parallel_env` (``max_cycles``, ``reward_weights``,
         ``terminate_on``, ...); unknown names raise ``TypeError``.
 
-    Keys and shapes (B copies, N agents, D the observation size)
-    -------------------------------------------------------------
+    Raises
+    ------
+    TypeError, ValueError
+        As :class:`~ppc_marl.FormationBatchEnv` for an unknown or invalid argument.
+
+    Notes
+    -----
+    Keys and shapes (B copies, N agents, D the observation size):
     ``("agents", "observation")`` (B, N, D) float32: each agent's local observation
     (:class:`~ppc_marl.ObservationLayout`); ``("agents", "info", "cost")`` (B, N, 1)
     float32: the safety cost of the last step (0 after a reset; under ``info``, where
@@ -196,3 +204,11 @@ class FormationTorchRLEnv(EnvBase):
         cost = out.agent[:, :, A_COST].astype(np.float32)
         reward = out.agent[:, :, A_REWARD].astype(np.float32)
         return self._td(obs, cost, state, reason, (ended, reason > 0, truncated), reward)
+
+
+# TorchRL's metaclass wraps the constructor, so inspect (and the API pages) would read
+# ``(*args, **kwargs)``: the signature is __init__'s
+_init_signature = inspect.signature(FormationTorchRLEnv.__init__)
+FormationTorchRLEnv.__signature__ = _init_signature.replace(
+    parameters=list(_init_signature.parameters.values())[1:]
+)
