@@ -164,16 +164,24 @@ def cmd_check(args) -> int:
 
 
 def _sampling_note(scn) -> str:
-    """One line on the scenario's control period against PPC's sampled-data limit."""
+    """One line on the scenario's control period against PPC's sampled-data limit T_u
+    (necessary) and the sufficient period T* of :func:`ppc_marl.sampling_bound`."""
     from .controllers.sampled_bound import ppc_unstable_period
+    from .controllers.sampling_period import sampling_bound
 
     tu = ppc_unstable_period(scn)
     t = scn.control_period
     verdict = "below it" if t < tu.period else "ABOVE it: PPC's velocity loop diverges there"
+    bound = sampling_bound(scn)
+    if bound.inside:
+        proven = f"inside its guarantee: T* = {1e3 * bound.period:.3g} ms (ppc_sd, shielded)"
+    elif bound.period > 0.0:
+        proven = f"OUTSIDE its guarantee: T* = {1e3 * bound.period:.3g} ms (ppc_sd, shielded)"
+    else:
+        proven = f"no sufficient period T* is proven ({bound.limited_by})"
     return (
         f"control period {1e3 * t:g} ms; PPC's sampled velocity loop is unstable above "
-        f"T_u = {1e3 * tu.period:.3g} ms ({verdict}; necessary, not sufficient: no "
-        "sufficient period T* is computed yet; ppc_sd is designed for zero-order hold)"
+        f"T_u = {1e3 * tu.period:.3g} ms ({verdict}; necessary, not sufficient); {proven}"
     )
 
 

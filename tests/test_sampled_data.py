@@ -238,6 +238,7 @@ def test_check_prints_the_sampling_note(capsys):
     assert main(["check", "default", "--skip-env", "--episodes", "1"]) == 0
     out = capsys.readouterr().out
     assert "T_u = 45 ms" in out and "below it" in out
+    assert "no sufficient period T* is proven (velocity certificate infeasible" in out
 
 
 def test_shield_keeps_the_team_off_the_euler_singularity():

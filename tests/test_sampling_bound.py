@@ -104,12 +104,12 @@ def _simulated_maxima(name, seed):
 
 def test_edge_coefficients_against_hand_values():
     scn = ppc_marl.load_scenario("default")
-    par = ppc_sd.pack(scn)  # T = 20 ms, deg_max 2: caps 0.5 / 0.06 inside, 1 / 0.06 on a bound
+    par = ppc_sd.pack(scn)  # T = 20 ms, deg_max 2: caps 0.25 / 0.06 inside, 1 / 0.06 on a bound
     # distance, C = 3, d = 2, rho = 1, xi = 0.3: at 20 ms the cap binds, lo e / (4 r^2)
-    lo, hi = 0.5 / 0.06, 1.0 / 0.06
+    lo, hi = 0.25 / 0.06, 1.0 / 0.06
     got = edge_coefficients(np.array(0.3), 1.0, par, 3.0, 3.0, 2.0)
     assert got == pytest.approx(lo * 0.3 / (4 * 4.3))
-    # at 5 ms (caps 4x higher) PPC's own 2 r eps / rho = 2 * 6 / (3.3 * 2.7) ln(1.1 / 0.9)
+    # at 5 ms (caps 4x higher: 0.290) PPC's own 2 r eps / rho = 2 * 6 / (3.3 * 2.7) ln(1.1 / 0.9)
     fast = ppc_sd.pack(scn.replace(control_period=0.005))
     want = 2 * 6 / (3.3 * 2.7) * np.log(1.1 / 0.9)
     assert edge_coefficients(np.array(0.3), 1.0, fast, 3.0, 3.0, 2.0) == pytest.approx(want)
@@ -118,7 +118,7 @@ def test_edge_coefficients_against_hand_values():
     got = edge_coefficients(np.array(2.9), 1.0, par, 3.0, 3.0, 2.0)
     assert got == pytest.approx(rate * 2.9 / (4 * (4 + 2.9)))
     # orientation at rho = 0.5, xi = 0.1: r eps / rho = 2 / 0.99 ln(1.1 / 0.9) / 0.5 = 0.8107
-    # against the cap 0.5 * lo * 0.05 = 0.2083: the cap
+    # against the cap 0.5 * lo * 0.05 = 0.104: the cap
     assert edge_coefficients(np.array(0.05), 0.5, par) == pytest.approx(0.5 * lo * 0.05)
     # at rho = 1.5, xi = 0.01: PPC's 2 / (1 - 1e-4) ln(1.01 / 0.99) / 1.5 = 0.02667 < cap
     want = 2 / (1 - 1e-4) * np.log(1.01 / 0.99) / 1.5

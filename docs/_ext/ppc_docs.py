@@ -178,13 +178,14 @@ def _sampling_line(scn) -> list[str]:
     except Exception as exc:  # the page is still written; -W fails the build
         logger.warning(f"[ppc_docs] ppc_marl.sampling_bound({scn.name!r}) raised {exc!r}")
         return []
-    if isinstance(value, int | float | np.floating | np.integer):
-        text = f"{float(value):.4g} s" if np.isfinite(value) and value > 0 else f"`{value}`"
+    if value.period > 0.0:
+        text = f"T* = {1e3 * value.period:.3g} ms ({'inside' if value.inside else 'outside'} it)"
     else:
-        text = f"`{value!r}`"
+        text = f"none proven: {value.limited_by}"
     return [
-        f"**Sufficient control period**: {text} (`ppc_marl.sampling_bound(scenario)`; the "
-        f"scenario's own control period is {scn.control_period:g} s).",
+        f"**Sufficient control period** (`ppc_marl.sampling_bound(scenario)`, `ppc_sd` under "
+        f"the shield's certificate; {{doc}}`/theory/sampled_data`): {text}. The "
+        f"scenario's own control period is {scn.control_period:g} s.",
         "",
     ]
 

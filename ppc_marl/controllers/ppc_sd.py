@@ -15,8 +15,14 @@ With ``v = v_des`` an edge closes at the secant rate ``4 |p_i - p_j|^2 g / e_p``
 (``2 h / e_q``). A held velocity follows a rate of at most about ``1 / T``, and an edge's
 rate adds the terms of every edge at both of its ends (at most ``deg_max + 1`` of them
 act on it through one agent's velocity), so the secant rate is capped at
-``kappa_edge / (T (deg_max + 1))``. Where PPC's own coefficient is smaller (far from the
-steady state with a short period) it acts as in PPC.
+``kappa_edge / (T (deg_max + 1))``, rising linearly to ``kappa_boundary / (T (deg_max +
+1))`` as the edge's normalized margin falls below ``boundary_margin``. Where PPC's own
+coefficient is smaller (far from the steady state with a short period) it acts as in PPC.
+The ratio ``kappa_boundary / kappa_edge = 4`` lets an edge near its bound outweigh its
+neighbours' terms at a hub: with 2 (``kappa_edge = 0.5``) the roll error of a hub-hub edge
+on a 1024-agent tree sat in the tree's slow modes and left its envelope in 1 of 200
+episodes, and shielded MAPPO left one in 9 of 100 on ``random_n100``; with 4, none of
+either (``docs/theory/sampled_data.md``).
 
 Step II (``eq:u_i`` with a bounded secant gain and integral action). With
 ``e_v = v - v_des`` and PPC's funnel ``rho_v`` (the same memory ``rho_v(0)``), PPC's
@@ -74,7 +80,7 @@ MEM_WIDTH = MEM.width
 #: (``boundary_margin``), the velocity loop's share (``kappa_v``), the integral action's
 #: share of the velocity gain per period (``beta``, below 1).
 DEFAULTS = {
-    "kappa_edge": 0.5,
+    "kappa_edge": 0.25,
     "kappa_boundary": 1.0,
     "boundary_margin": 0.5,
     "kappa_v": 1.0,

@@ -248,8 +248,9 @@ def sampling_bound(
 
     Examples
     --------
-    >>> b = sampling_bound("default")
-    >>> b.period, b.inside
+    >>> import ppc_marl
+    >>> bound = ppc_marl.sampling_bound("default")
+    >>> bound.period, bound.inside
     (0.0, False)
     """
     from ..scenario.loading import load_scenario
