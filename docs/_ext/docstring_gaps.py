@@ -5,7 +5,8 @@ of the API reference, ``ppc_docs.public_modules``), and every public method of a
 among them: no docstring, or no ``Parameters`` / ``Returns`` section where numpydoc's
 validator asks for one (PR01, RT01), or no ``Raises`` section where the body raises (a
 class's: its constructor's).
-Prints one line per module; exit status 0 (a report, not a gate).
+Prints one line per module; exit status 0 (a report: the gate is
+``tests/test_docstrings.py``, which runs :func:`gaps`).
 """
 
 from __future__ import annotations
@@ -22,8 +23,12 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
-def gaps() -> dict[str, list[tuple[str, list[str]]]]:
-    """``{module: [(qualified name, [missing sections])]}``."""
+def gaps(skipped: list | None = None) -> dict[str, list[tuple[str, list[str]]]]:
+    """``{module: [(qualified name, [missing sections])]}``.
+
+    With a list ``skipped``, a module that needs a package that is not installed (an
+    extra's) is skipped and its name appended to it; without, its import error raises.
+    """
     import ppc_docs
     from numpydoc.validate import validate
 
@@ -31,7 +36,13 @@ def gaps() -> dict[str, list[tuple[str, list[str]]]]:
     out: dict[str, list] = defaultdict(list)
     seen = set()
     for modname in ["ppc_marl", *ppc_docs.public_modules()]:
-        mod = importlib.import_module(modname)
+        try:
+            mod = importlib.import_module(modname)
+        except ModuleNotFoundError as exc:
+            if skipped is None or (exc.name or "").split(".")[0] == "ppc_marl":
+                raise
+            skipped.append(modname)
+            continue
         for name in getattr(mod, "__all__", ()):
             obj = getattr(mod, name, None)
             if not (inspect.isclass(obj) or inspect.isfunction(obj)):

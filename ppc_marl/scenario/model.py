@@ -707,7 +707,7 @@ class Scenario:
         -------
         dict
             Top-level fields at the top, the others under their section's name (the
-            keys of :data:`SECTIONS`); fields that are None are left out.
+            keys of ``SECTIONS``); fields that are None are left out.
         """
         out: dict[str, Any] = {}
         for sec, names in SECTIONS.items():
