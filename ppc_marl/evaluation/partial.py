@@ -75,6 +75,18 @@ def spec_fingerprint(spec) -> str | None:
 
     The spec, with the digest of the files it names; None for a policy given as an object
     (nothing to key its results by).
+
+    Parameters
+    ----------
+    spec : str, path or object
+        A policy spec of :func:`~ppc_marl.evaluation.policy_spec.resolve_policy`.
+
+    Returns
+    -------
+    str or None
+        ``spec@DIGEST`` for a file or folder (a run folder, a ``.zip``, the ``.py`` or
+        module of ``"module:function"``), ``shield:`` before the inner policy's, the
+        spec itself for a name; None for an object.
     """
     from .policy_spec import SHIELD_PREFIX
 
@@ -107,6 +119,11 @@ def code_fingerprint() -> str:
     """The judging code's versions: ppc_marl's, numpy's, numba's and Python's.
 
     A piece computed by other versions is not reused.
+
+    Returns
+    -------
+    str
+        A JSON list of the four version strings.
     """
     import numba
     import numpy
@@ -118,7 +135,13 @@ def code_fingerprint() -> str:
 
 
 def source_digest() -> str:
-    """A digest of ppc_marl's Python source (recorded in each piece, not in its key)."""
+    """A digest of ppc_marl's Python source (recorded in each piece, not in its key).
+
+    Returns
+    -------
+    str
+        The SHA-256 (hex) of every ``.py`` file of the package, names and contents.
+    """
     import ppc_marl
 
     root = Path(ppc_marl.__file__).resolve().parent
@@ -130,7 +153,18 @@ def source_digest() -> str:
 
 
 def scenario_fingerprint(scn_name) -> str:
-    """The content of a scenario (by name or path): every field, not its file's name."""
+    """The content of a scenario (by name or path): every field, not its file's name.
+
+    Parameters
+    ----------
+    scn_name : str or Path
+        A scenario name or a ``.toml`` path.
+
+    Returns
+    -------
+    str
+        The SHA-256 (hex) of its :meth:`~ppc_marl.scenario.model.Scenario.to_dict`.
+    """
     from ..scenario import load_scenario
 
     scn = load_scenario(scn_name)
@@ -166,7 +200,24 @@ class PartialResults:
 
     @staticmethod
     def key(kind: str, spec, **fields) -> str | None:
-        """The key of one piece, or None when ``spec`` cannot be keyed (an object)."""
+        """The key of one piece, or None when ``spec`` cannot be keyed (an object).
+
+        Parameters
+        ----------
+        kind : str
+            What the piece is (a report, a map cell); the key's prefix.
+        spec : str, path or object
+            The policy spec (:func:`spec_fingerprint`).
+        **fields
+            Everything else the piece depends on (scenario content, episodes, seed,
+            options).
+
+        Returns
+        -------
+        str or None
+            ``KIND-HASH``: the SHA-256 of the policy's fingerprint, the code's versions
+            and ``fields``, cut to 32 hex digits.
+        """
         fp = spec_fingerprint(spec)
         if fp is None:
             return None
@@ -178,7 +229,20 @@ class PartialResults:
         return f"{kind}-{hashlib.sha256(text.encode()).hexdigest()[:32]}"
 
     def get(self, key: str | None):
-        """``(True, value)`` of a matching piece (with ``resume``), else ``(False, None)``."""
+        """``(True, value)`` of a matching piece (with ``resume``), else ``(False, None)``.
+
+        Parameters
+        ----------
+        key : str or None
+            A piece's key (:meth:`key`); None is never found.
+
+        Returns
+        -------
+        found : bool
+            Whether a stored piece of that key was read.
+        value : object or None
+            Its value.
+        """
         self.wanted += 1
         if key is None or not self.resume:
             return False, None
@@ -195,7 +259,15 @@ class PartialResults:
         return True, value
 
     def put(self, key: str | None, value) -> None:
-        """Write one piece atomically (a temporary file, then :func:`os.replace`)."""
+        """Write one piece atomically (a temporary file, then :func:`os.replace`).
+
+        Parameters
+        ----------
+        key : str or None
+            The piece's key (:meth:`key`); None writes nothing.
+        value : object
+            What is stored (pickled).
+        """
         if key is None:
             return
         fd, tmp = tempfile.mkstemp(dir=self.root, prefix=_TMP_PREFIX, suffix=_TMP_SUFFIX)
