@@ -170,24 +170,12 @@ def test_shield_is_decentralized():
     assert acted_on_i > 0
 
 
-#: Known failures, kept as strict xfails so a fix shows: on paper_n4 (the paper's
-#: continuous-time reproduction: 1 ms period, an edge starting at a normalized margin of
-#: 0.05, below the hand-over margin) shield(zero) left an envelope in 1 of 3 seeded
-#: episodes (t = 2.05 s), ppc_sd alone in none; on random_n1024 it left the orientation
-#: envelope of hub-hub edges (degree 4 at both ends) at t = 7.8 s, where ppc_sd alone holds:
-#: a slow mode of the tree that agents acting on the certified zero policy do not correct.
-KNOWN_FAILURES = {"paper_n4", "random_n1024"}
+#: Every shipped scenario, zero and random actions behind the shield. paper_n4 (an edge
+#: starting at a normalized margin of 0.05) and random_n1024 (hub-hub orientation edges in
+#: the tree's slow modes) were strict xfails with ppc_sd's kappa_edge = 0.5; with 0.25 both
+#: hold.
 SHIELDED_CASES = [
-    pytest.param(
-        name,
-        inner,
-        marks=pytest.mark.xfail(strict=True, reason="known gap (see KNOWN_FAILURES)")
-        if name in KNOWN_FAILURES
-        else (),
-    )
-    for name in ppc_marl.scenario_names()
-    for inner in ("zero", "random")
-    if name not in KNOWN_FAILURES or inner == "zero"
+    (name, inner) for name in ppc_marl.scenario_names() for inner in ("zero", "random")
 ]
 
 
