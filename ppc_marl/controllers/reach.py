@@ -89,7 +89,7 @@ def _rate(margin, lo, hi, m0):
 
 
 def edge_coefficients(e, rho, params, c_col=None, c_con=None, d=None):
-    """``ppc_sd``'s per-edge coefficient on arrays (as :func:`ppc_sd.desired_velocity`).
+    """``ppc_sd``'s per-edge coefficient on arrays (as ``ppc_sd.desired_velocity``).
 
     Parameters
     ----------

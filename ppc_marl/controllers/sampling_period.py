@@ -33,6 +33,8 @@ from .reach import ReachBounds, reach_bounds
 from .sampled_bound import DriftBounds, certified_interval, funnel_floor
 
 __all__ = [
+    "FUNNEL_POINTS",
+    "PERIOD_MAX",
     "SamplingBound",
     "sampling_bound",
     "drift_from_reach",
