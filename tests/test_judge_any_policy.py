@@ -855,3 +855,29 @@ def test_a_policy_that_cannot_act_on_a_team_is_skipped_there_with_its_reason(tmp
     assert "expects observations of shape" in skip["reason"]
     assert "skipped" in (tmp_path / "summary.md").read_text()
     assert "note: skipping" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("plots", [True, False])
+def test_evaluation_traces_only_what_its_figures_draw(tmp_path, monkeypatch, plots):
+    # a large team's per-step trace is large: only the first scenario's reports carry one,
+    # and only when the figures are drawn
+    from ppc_marl.evaluation import judge
+
+    calls = []
+    real = judge.evaluate
+
+    def spy(policy, scenario, *args, **kwargs):
+        calls.append((scenario, kwargs.get("trace")))
+        return real(policy, scenario, *args, **kwargs)
+
+    monkeypatch.setattr(judge, "evaluate", spy)
+    judge.run_evaluation(
+        out=tmp_path,
+        scenarios=("default", "star_n5"),
+        policies=["zero"],
+        episodes=1,
+        map_episodes=0,
+        plots=plots,
+    )
+    assert ("default", plots) in calls and ("star_n5", False) in calls
+    assert ("star_n5", True) not in calls

@@ -153,9 +153,9 @@ def _in_ray_worker(fn):
     return run
 
 
-def _evaluate_spec(spec, scn_name: str, episodes: int, seed: int, on_error: str):
+def _evaluate_spec(spec, scn_name: str, episodes: int, seed: int, on_error: str, trace: bool):
     """One policy on one scenario in a Ray task, exactly as :func:`run_evaluation` does."""
-    return evaluate(spec, scn_name, episodes, seed, trace=True, on_error=on_error)
+    return evaluate(spec, scn_name, episodes, seed, trace=trace, on_error=on_error)
 
 
 def worker_pool(workers: int):
@@ -369,12 +369,15 @@ def _resolve_everywhere(policies: list, scenarios: tuple) -> tuple[dict, list]:
 
 
 def _judge_policies(st: _Settings, judged: dict, partial: PartialResults) -> list[EvaluationReport]:
-    """One traced :class:`EvaluationReport` per (scenario, policy), scenarios in order:
-    here one after another, or as Ray tasks; each kept in ``partial`` as it finishes, and
-    reused from there when it matches."""
+    """One :class:`EvaluationReport` per (scenario, policy), scenarios in order: here one
+    after another, or as Ray tasks; each kept in ``partial`` as it finishes, and reused
+    from there when it matches. Only the first scenario's reports carry a trace (its first
+    episode, per step), and only when the figures that draw it are made: a large team's
+    trace is large."""
     from tqdm import tqdm
 
     jobs = [(s, spec, pol) for s in st.scenarios for spec, pol in judged[s]]
+    traced = [st.plots and s == st.scenarios[0] for s, _, _ in jobs]
     scn_fp = {s: scenario_fingerprint(s) for s in st.scenarios}
     keys = [
         partial.key(
@@ -384,9 +387,9 @@ def _judge_policies(st: _Settings, judged: dict, partial: PartialResults) -> lis
             episodes=int(st.episodes),
             seed=int(st.seed),
             on_error=st.on_error,
-            trace=True,
+            trace=tr,
         )  # fmt: skip
-        for s, spec, _ in jobs
+        for (s, spec, _), tr in zip(jobs, traced, strict=True)
     ]
     reports: list = [None] * len(jobs)
     for i, key in enumerate(keys):
@@ -405,14 +408,15 @@ def _judge_policies(st: _Settings, judged: dict, partial: PartialResults) -> lis
             # compile (and cache) the kernels once here, so that the Ray workers of this
             # machine load them instead of each compiling them at once
             evaluate("ppc", st.scenarios[0], 1, st.seed)
-            args = [(jobs[i][1], jobs[i][0], st.episodes, st.seed, st.on_error) for i in todo]
+            args = [
+                (jobs[i][1], jobs[i][0], st.episodes, st.seed, st.on_error, traced[i]) for i in todo
+            ]
             _ray_map(_evaluate_spec, args, bar, on_done=lambda j, r: finished(todo[j], r))
         else:
             for i in todo:
                 s, _, pol = jobs[i]
-                finished(
-                    i, evaluate(pol, s, st.episodes, st.seed, trace=True, on_error=st.on_error)
-                )
+                rep = evaluate(pol, s, st.episodes, st.seed, trace=traced[i], on_error=st.on_error)
+                finished(i, rep)
                 bar.update(1)
     return reports
 
@@ -468,7 +472,7 @@ def _write_figures(st: _Settings, summary: dict, reports, map_rows, judged_first
     """The errors against the envelopes, the satisfaction bars, the map, the curves."""
     from ..viz.plotting import evaluation_figures, learning_curves_figure
 
-    records = {(rep.scenario, rep.policy): rep.trace for rep in reports}
+    records = {(rep.scenario, rep.policy): rep.trace for rep in reports if rep.trace is not None}
     evaluation_figures(summary, records, map_rows, load_scenario(st.scenarios[0]), st.out)
     curves = _learning_curves(judged_first)
     if curves:
