@@ -1,5 +1,7 @@
-"""The ``ppc-marl`` command: ``evaluate``, ``paper``, ``train``, ``simulate``, ``render``,
-``check``, ``bench``, ``scenarios``.
+"""The ``ppc-marl`` command.
+
+Its subcommands: ``evaluate``, ``paper``, ``train``, ``simulate``, ``render``, ``check``,
+``bench``, ``scenarios``.
 
 A user error (an unknown scenario, a bad value) is one line on stderr and exit status 2;
 a check that fails is exit status 1.
@@ -52,8 +54,11 @@ def _metrics_table(metrics: dict) -> str:
 
 
 def _write_rollout(roll, out: Path, figures: bool, workers=None) -> list[Path]:
-    """The CSV, the metrics and (``figures``) Figs. 2-6; drawn by ``workers`` (a started
-    :class:`~ppc_marl.viz.paper.PaperFigureWorkers`) while this process writes the CSV."""
+    """The CSV, the metrics and (``figures``) Figs. 2-6.
+
+    The figures are drawn by ``workers`` (a started
+    :class:`~ppc_marl.viz.paper.PaperFigureWorkers`) while this process writes the CSV.
+    """
     out.mkdir(parents=True, exist_ok=True)
     if figures and workers is not None:
         workers.submit(roll, out)
@@ -164,8 +169,11 @@ def cmd_check(args) -> int:
 
 
 def _sampling_note(scn) -> str:
-    """One line on the scenario's control period against PPC's sampled-data limit T_u
-    (necessary) and the sufficient period T* of :func:`ppc_marl.sampling_bound`."""
+    """One line on the scenario's control period against PPC's T_u and the proven T*.
+
+    PPC's sampled-data limit T_u (necessary) and the sufficient period T* of
+    :func:`ppc_marl.sampling_bound`.
+    """
     from .controllers.sampled_bound import ppc_unstable_period
     from .controllers.sampling_period import sampling_bound
 
@@ -605,6 +613,28 @@ def _add_tool_commands(sub, controllers: list) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the ``ppc-marl`` command (the console script's entry point).
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments after the program's name (default: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The exit status: 0 on success, 1 when a check fails, 2 on a user error (an
+        unknown scenario, a bad value, a missing ``rl`` extra), which is one line on
+        stderr, not a traceback.
+
+    Raises
+    ------
+    ModuleNotFoundError
+        When a module other than the ``rl`` extra's (:data:`RL_EXTRA`) is missing.
+    SystemExit
+        From ``argparse``, on arguments that do not parse (status 2) and ``--help``
+        (status 0).
+    """
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)

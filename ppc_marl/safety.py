@@ -89,6 +89,12 @@ class Shield:
         law takes over (back above ``release`` times it); in (0, pi/2).
     name : str, optional
         The name in reports (default ``shield(<policy's name>)``).
+
+    Raises
+    ------
+    ValueError
+        If ``policy`` is already a :class:`Shield`, an option is out of its range, or
+        ``release * edge_margin >= 1`` (it could never hand back).
     """
 
     def __init__(
@@ -177,6 +183,17 @@ class ShieldedPolicy:
     It offers ``predict(rows)`` (SB3 style, row ``r`` is agent ``r % N``) and
     ``act(obs_dict)``.
 
+    Parameters
+    ----------
+    env : ppc_marl environment
+        Any env of the scenario (layout, design constants, actuator limits); the safe law
+        (``ppc_sd``) is built on it.
+    inner : callable
+        The policy's batched ``act(rows) -> actions``, (R, size) rows to (R, 6) actions
+        (normalized, as the env's action space).
+    config : Shield
+        The shield's options.
+
     Attributes
     ----------
     active : (R,) bool array
@@ -215,7 +232,19 @@ class ShieldedPolicy:
         return self.interventions / self.steps if self.steps else float("nan")
 
     def edge_margins(self, rows: np.ndarray) -> np.ndarray:
-        """Each row's smallest normalized margin over its own edges (R,) (``inf``: none)."""
+        """Each row's smallest normalized margin over its own edges.
+
+        Parameters
+        ----------
+        rows : (R, size) float array
+            Observation rows (the env's layout).
+
+        Returns
+        -------
+        (R,) float array
+            ``min(1 + xi_p / C_col, 1 - xi_p / C_con, 1 - |xi_q|)`` over the row's edges
+            (``inf``: none; ``-inf`` where an error is NaN).
+        """
         f = self.layout.split(rows)
         mask = f["mask"][..., 0] > 0.5
         xi_p = f["xi_p"][..., 0]
@@ -228,7 +257,30 @@ class ShieldedPolicy:
         return m.min(axis=-1) if m.shape[-1] else np.full(rows.shape[0], np.inf)
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
-        """Shielded actions for ``(R, size)`` rows (SB3 style): ``(actions, None)``."""
+        """Shielded actions for ``(R, size)`` rows (SB3 style): ``(actions, None)``.
+
+        Parameters
+        ----------
+        observation : (R, size) array
+            Observation rows; row ``r`` is agent ``r % N``.
+        state, episode_start : optional
+            Ignored (SB3's signature).
+        deterministic : bool
+            Ignored (SB3's signature): the shield and the safe law are deterministic.
+
+        Returns
+        -------
+        (actions, None)
+            ``actions`` (R, 6), normalized as the env's action space: the safe law's on
+            the rows handed over, the policy's clipped to the velocity certificate where
+            it was clipped, the policy's elsewhere; float64 for float64 rows, float32
+            otherwise.
+
+        Raises
+        ------
+        ValueError
+            If the rows are not ``(R, size)`` for the env's layout.
+        """
         obs = np.asarray(observation)
         rows = np.ascontiguousarray(obs, dtype=np.float64)
         if rows.ndim != 2 or rows.shape[1] != self.layout.size:
@@ -274,7 +326,23 @@ class ShieldedPolicy:
         return out.astype(np.float64 if obs.dtype == np.float64 else np.float32), None
 
     def act(self, observations: dict) -> dict:
-        """Shielded actions for the ParallelEnv's observation dict."""
+        """Shielded actions for the ParallelEnv's observation dict.
+
+        Parameters
+        ----------
+        observations : dict
+            Every agent's observation (size,), keyed by agent name, in agent order.
+
+        Returns
+        -------
+        dict
+            Each agent's shielded action (6,), normalized as the env's action space.
+
+        Raises
+        ------
+        ValueError
+            If an agent's observation is missing or the agents are out of order.
+        """
         names = list(observations)
         rows = np.array([observations[a] for a in names])
         if names != self.agents[: len(names)] or len(names) != len(self.agents):
@@ -288,5 +356,20 @@ class ShieldedPolicy:
 
 
 def shield(policy, **options) -> Shield:
-    """``policy`` behind a shield (see :class:`Shield` for the options)."""
+    """``policy`` behind a shield (see :class:`Shield` for the options).
+
+    Parameters
+    ----------
+    policy : any policy the judge accepts
+        A controller name, an SB3 model, a path, a callable, ... (see
+        :func:`ppc_marl.evaluate`).
+    **options
+        :class:`Shield`'s keyword options (``edge_margin``, ``release``,
+        ``disturbance_scale``, ``velocity_funnel``, ``attitude_margin``, ``name``).
+
+    Returns
+    -------
+    Shield
+        The unbound shield (the judge binds it to each scenario's env).
+    """
     return Shield(policy, **options)

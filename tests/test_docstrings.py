@@ -21,19 +21,7 @@ DOCS_EXT = Path(__file__).resolve().parent.parent / "docs" / "_ext"
 
 #: Modules whose gaps are left for now, and why. An entry goes when its module has no gap
 #: left (the test says so): the list only shrinks.
-KNOWN_GAPS = {
-    # being rewritten in another change (their docstrings with it)
-    "ppc_marl.cli": "being rewritten in another change",
-    "ppc_marl.controllers.ppc_sd": "being rewritten in another change",
-    "ppc_marl.controllers.sampled_bound": "being rewritten in another change",
-    "ppc_marl.evaluation.judge": "being rewritten in another change",
-    "ppc_marl.evaluation.report": "being rewritten in another change",
-    "ppc_marl.safety": "being rewritten in another change",
-    "ppc_marl.viz.plotting": "draws the guarantee map: being rewritten in another change",
-    # new with sampling_bound (issue 25), still being written in that change
-    "ppc_marl.controllers.reach": "new with sampling_bound (issue 25)",
-    "ppc_marl.controllers.sampling_period": "new with sampling_bound (issue 25)",
-}
+KNOWN_GAPS: dict[str, str] = {}
 
 
 @pytest.fixture(scope="module")

@@ -1,6 +1,7 @@
-"""PPC designed for zero-order hold (``ppc_sd``): the paper's cascade with gains bounded
-by what one held control period can deliver, and a one-period certificate on the
-velocity level.
+"""PPC designed for zero-order hold (``ppc_sd``).
+
+The paper's cascade with gains bounded by what one held control period can deliver, and
+a one-period certificate on the velocity level.
 
 The same local view as :mod:`.ppc` (no mass, inertia, disturbance or neighbour
 velocity); the design constants it adds are the scenario's *stated bounds*: the control
@@ -99,7 +100,31 @@ A_GAMMA, A_L_V, A_RHO_INF, A_GAIN, A_UMAX = AGENT.start(*AGENT.names)
 
 
 class Params(NamedTuple):
-    """``ppc_sd``'s compiled design (the edges' design is in the view)."""
+    """``ppc_sd``'s compiled design (the edges' design is in the view).
+
+    Parameters
+    ----------
+    agent : (N, AGENT.width) float array
+        Per agent: ``gamma``, ``l_v`` [1/s], the floors ``rho_v_inf`` (x3) [m/s] and
+        ``rho_omega_inf`` (x3) [rad/s], the secant gain caps ``kappa_v m_min / T`` (x3)
+        [N s/m] and ``kappa_v I_min / T`` (x3) [N m s/rad], and the actuator limits
+        ``force_max`` (x3) [N] and ``torque_max`` (x3) [N m].
+    rho_v0_gain, rho_v0_offset : float
+        ``rho_v(0) = gain |e_v(0)| + offset`` (PPC's envelope start).
+    period : float
+        The control period ``T`` [s].
+    edge_rate_max : float
+        The secant rate cap of an edge well inside its envelope,
+        ``kappa_edge / (T (deg_max + 1))`` [1/s].
+    edge_rate_boundary : float
+        The cap on the envelope's bound, ``kappa_boundary / (T (deg_max + 1))`` [1/s].
+    boundary_margin : float
+        The normalized margin under which the cap rises towards ``edge_rate_boundary``.
+    weight_ff : float
+        The nominal weight ``m_mid g``, the integral action's start [N].
+    beta : float
+        The integral action's share of the secant gain per period, in (0, 1).
+    """
 
     agent: np.ndarray  # (N, AGENT.width)
     rho_v0_gain: float
@@ -113,8 +138,29 @@ class Params(NamedTuple):
 
 
 def pack(scenario, **options) -> Params:
-    """``ppc_sd``'s parameters for ``scenario``; ``options`` override :data:`DEFAULTS`
-    (unknown names raise ``TypeError``, values outside (0, 1] ``ValueError``)."""
+    """``ppc_sd``'s parameters for ``scenario``; ``options`` override :data:`DEFAULTS`.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its velocity level (as :func:`ppc_marl.controllers.ppc.pack`), control period,
+        mass and inertia ranges, gravity, actuator limits and graph (its maximum degree).
+    **options
+        Any of :data:`DEFAULTS` (``kappa_edge``, ``kappa_boundary``, ``boundary_margin``,
+        ``kappa_v``: each in (0, 1]; ``beta``: in (0, 1)).
+
+    Returns
+    -------
+    Params
+        The per-agent design.
+
+    Raises
+    ------
+    TypeError
+        If an option's name is not one of :data:`DEFAULTS`.
+    ValueError
+        If an option's value is outside (0, 1] (``beta``: outside (0, 1)).
+    """
     unknown = sorted(set(options) - set(DEFAULTS))
     if unknown:
         raise TypeError(f"unknown ppc_sd option(s) {unknown}; valid: {sorted(DEFAULTS)}")
@@ -152,9 +198,11 @@ def pack(scenario, **options) -> Params:
 
 @kernel(inline=True)
 def boundary_rate(m, lo, hi, m0):
-    """The secant rate cap at normalized margin ``m``: ``lo`` from ``m0`` inwards, rising
-    linearly to ``hi`` on the bound (the barrier of a sampled law: bounded by what the
-    period allows)."""
+    """The secant rate cap at normalized margin ``m``.
+
+    ``lo`` from ``m0`` inwards, rising linearly to ``hi`` on the bound (the barrier of a
+    sampled law: bounded by what the period allows).
+    """
     if m >= m0:
         return lo
     return hi - (hi - lo) * max(m, 0.0) / m0
@@ -222,10 +270,12 @@ def init(ns, view, t, params, i, mem) -> None:
 
 @kernel(internal=True)
 def act(ns, view, t, params, i, mem, u, held) -> None:
-    """Steps I and II with integral action: ``u`` (6,) [N, N m]. The integral action
-    advances once per control period (at a ``t`` at least half a period after its last
-    update), so a caller evaluating the law more often (a continuous-time reference)
-    does not speed it up."""
+    """Steps I and II with integral action: ``u`` (6,) [N, N m].
+
+    The integral action advances once per control period (at a ``t`` at least half a
+    period after its last update), so a caller evaluating the law more often (a
+    continuous-time reference) does not speed it up.
+    """
     hp, hq, d0, d1, d2, d3, d4, d5 = desired_velocity(ns, view, params)
     vdes = (d0, d1, d2, d3, d4, d5)
     hv = 0

@@ -1,6 +1,7 @@
-"""What the envelopes bound: the state and ``ppc_sd``'s references on the set where every
-envelope holds, from the scenario's stated bounds alone (the constants of the
-sampled-data proof, ``docs/theory/sampled_data.md``).
+"""What the envelopes bound: the state and ``ppc_sd``'s references where they all hold.
+
+On the set where every envelope holds, from the scenario's stated bounds alone (the
+constants of the sampled-data proof, ``docs/theory/sampled_data.md``).
 
 Hypotheses, per episode of ``duration`` seconds: every edge inside its envelope (``H_e``),
 every velocity error inside ``funnel * rho_v`` (``H_v``), the pitch within ``pitch_max``
@@ -44,10 +45,12 @@ GRID = (4001, 41)
 
 @dataclass(frozen=True)
 class ReachBounds:
-    """Bounds on the state and ``ppc_sd``'s references under the hypotheses of
-    :mod:`ppc_marl.controllers.reach` (one scenario, one control period).
+    """Bounds on the state and ``ppc_sd``'s references under the module's hypotheses.
 
-    Attributes
+    The hypotheses of :mod:`ppc_marl.controllers.reach` (one scenario, one control
+    period).
+
+    Parameters
     ----------
     period : float
         Control period ``T`` [s] (``ppc_sd``'s caps scale with ``1 / T``).
@@ -214,9 +217,12 @@ def reach_bounds(scenario, funnel: float = 1.0, pitch_max: float = 1.0) -> Reach
 
 
 def _initial_ranges(s) -> tuple[float, float, float]:
-    """Largest initial ``|p_c|`` [m], ``|v_c|`` [m/s], ``|omega_c|`` [rad/s]: the explicit
-    initial state's, or the sampler's (centred positions within the tree's diameter times
-    the largest edge length of the centroid; velocities uniform in +-range)."""
+    """Largest initial ``|p_c|`` [m], ``|v_c|`` [m/s], ``|omega_c|`` [rad/s].
+
+    The explicit initial state's, or the sampler's (centred positions within the tree's
+    diameter times the largest edge length of the centroid; velocities uniform in
+    +-range).
+    """
     if s.positions is not None:
         p0 = float(np.max(np.abs(np.asarray(s.positions, dtype=float))))
         v0 = float(np.max(np.abs(np.asarray(s.velocities, dtype=float))))

@@ -52,7 +52,7 @@ __all__ = [
 class DriftBounds:
     """Bounds on what acts on one velocity error within a period, besides the input.
 
-    Attributes
+    Parameters
     ----------
     force : float
         Largest disturbance force per component [N].
@@ -74,9 +74,17 @@ class DriftBounds:
     i_lo: float
 
     def per_component(self) -> np.ndarray:
-        """Drift bounds of ``e_v`` (6,): ``force / m_lo + ref_acc`` [m/s^2] x3, then
-        ``torque / i_lo + ref_ang_acc`` [rad/s^2] x3 (gravity and Euler's coupling are
-        accounted for separately: both are known functions of the sample)."""
+        """Drift bounds of ``e_v`` per velocity component.
+
+        Gravity and Euler's coupling are accounted for separately: both are known
+        functions of the sample.
+
+        Returns
+        -------
+        (6,) float array
+            ``force / m_lo + ref_acc`` [m/s^2] x3, then ``torque / i_lo + ref_ang_acc``
+            [rad/s^2] x3.
+        """
         lin = self.force / self.m_lo + self.ref_acc
         ang = self.torque / self.i_lo + self.ref_ang_acc
         return np.array([lin, lin, lin, ang, ang, ang])
@@ -91,13 +99,29 @@ ASSUMED = {"position": 10.0, "speed": 3.0, "body_rate": 3.0, "ref_acc": 2.0, "re
 
 
 def drift_bounds(scenario, disturbance_scale: float = 1.0) -> DriftBounds:
-    """Drift bounds of ``scenario``: its disturbance amplitudes (times
-    ``disturbance_scale``) over the state ranges and reference rates of :data:`ASSUMED`.
+    """Drift bounds of ``scenario``: its disturbance amplitudes over :data:`ASSUMED`'s ranges.
+
+    The disturbance amplitudes (times ``disturbance_scale``) over the state ranges and
+    reference rates of :data:`ASSUMED`.
 
     The disturbance per component is ``A sin(w t) (a1 x - a2 x_dot) + gust + bias``
     (:mod:`ppc_marl.core.dynamics`), so ``|w_f| <= A (a1 |p| + a2 |v|) + gust_clip + bias``
     and ``|w_tau| <= A (a1 pi + a2 |omega|) + gust_clip + bias`` (Euler angles within
     ``pi``).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its disturbance amplitudes (``sinusoid_amplitude``, ``sinusoid_a1``,
+        ``sinusoid_a2``, ``gust_clip``, ``bias``) and its smallest mass and inertia.
+    disturbance_scale : float
+        Factor on the disturbance amplitudes (``A``, ``gust_clip`` and ``bias``).
+
+    Returns
+    -------
+    DriftBounds
+        The force [N] and torque [N m] bounds per component, the reference rates of
+        :data:`ASSUMED`, and the smallest mass [kg] and inertia [kg m^2].
     """
     s = scenario
     amp = disturbance_scale * float(np.max(s.sinusoid_amplitude))
@@ -115,8 +139,10 @@ def drift_bounds(scenario, disturbance_scale: float = 1.0) -> DriftBounds:
 
 @kernel(inline=True)
 def funnel_floor(rho, rho_inf, rate, period):
-    """The end of a line that ``rho(t) = (rho(t_k) - rho_inf) exp(-rate t) + rho_inf`` stays
-    above on ``[t_k, t_k + period]``, starting at ``rho = rho(t_k)``.
+    """The end of a line below the funnel on one period, from ``rho = rho(t_k)``.
+
+    The funnel ``rho(t) = (rho(t_k) - rho_inf) exp(-rate t) + rho_inf`` stays above the
+    line on ``[t_k, t_k + period]``.
 
     Shrinking (``rho > rho_inf``) the funnel is convex, above its tangent, which ends at
     ``rho - period rate (rho - rho_inf)``; rising towards ``rho_inf`` it is concave and
@@ -151,7 +177,26 @@ def certified_interval(e, rho_end, period, m_lo, m_hi, bias, drift, u_max):
 
 
 class PlantBounds(NamedTuple):
-    """The stated plant bounds a one-period certificate uses (compiled record)."""
+    """The stated plant bounds a one-period certificate uses (compiled record).
+
+    Parameters
+    ----------
+    period : float
+        The control period ``T`` [s].
+    m_lo, m_hi : float
+        The stated mass range [kg].
+    i_lo, i_hi : float
+        The stated principal inertia range [kg m^2].
+    gravity : float
+        Gravitational acceleration [m/s^2].
+    drift : (6,) float array
+        Drift bounds of ``e_v`` [m/s^2] x3, [rad/s^2] x3
+        (:meth:`DriftBounds.per_component`).
+    u_max : (6,) float array
+        Actuator limits ``force_max`` x3 [N], ``torque_max`` x3 [N m].
+    funnel : float
+        The certified funnel's share of ``ppc_sd``'s ``rho_v``, in (0, 1].
+    """
 
     period: float  # control period T [s]
     m_lo: float  # [kg]
@@ -165,7 +210,23 @@ class PlantBounds(NamedTuple):
 
 
 def plant_bounds(scenario, disturbance_scale: float = 1.0, funnel: float = 1.0) -> PlantBounds:
-    """The record :func:`certify_rows` takes, from ``scenario``'s stated bounds."""
+    """The record :func:`certify_rows` takes, from ``scenario``'s stated bounds.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its control period, mass and inertia ranges, gravity, actuator limits and
+        disturbance amplitudes (:func:`drift_bounds`).
+    disturbance_scale : float
+        Factor on the disturbance amplitudes (:func:`drift_bounds`).
+    funnel : float
+        The certified funnel's share of ``ppc_sd``'s ``rho_v``, in (0, 1].
+
+    Returns
+    -------
+    PlantBounds
+        The compiled record.
+    """
     s = scenario
     d = drift_bounds(s, disturbance_scale)
     u = np.array([s.force_max] * 3 + [s.torque_max] * 3, dtype=float)
@@ -184,12 +245,15 @@ def plant_bounds(scenario, disturbance_scale: float = 1.0, funnel: float = 1.0) 
 
 @kernel
 def certify_rows(obs, own_size, n_slots, params, agent_of_row, mem, bounds, view, u, changed):
-    """Clip each row's generalized force ``u`` (R, 6) [N, N m] to the held inputs that keep
-    that agent's velocity error inside ``ppc_sd``'s funnel over the next period
+    """Clip each row's generalized force to the inputs certified for the next period.
+
+    Each row's ``u`` (R, 6) [N, N m] is clipped to the held inputs that keep that agent's
+    velocity error inside ``ppc_sd``'s funnel over the next period
     (:func:`certified_interval`; ``params``, ``mem``: ``ppc_sd``'s, as its last call on
     these rows left them). ``changed`` (R,) int: 0 where ``u`` is certified as it is, 1
     where a component was clipped, 2 where no input is certified for some component (the
-    velocity error is already outside the certified funnel; ``u`` is left as it was)."""
+    velocity error is already outside the certified funnel; ``u`` is left as it was).
+    """
     T = bounds.period
     for r in range(obs.shape[0]):
         o = obs[r]
@@ -227,10 +291,11 @@ def certify_rows(obs, own_size, n_slots, params, agent_of_row, mem, bounds, view
 
 @dataclass(frozen=True)
 class UnstablePeriod:
-    """Where PPC's sampled velocity loop is unstable at its steady state (a *necessary*
-    condition for PPC under zero-order hold, not a sufficient one).
+    """Where PPC's sampled velocity loop is unstable at its steady state.
 
-    Attributes
+    A *necessary* condition for PPC under zero-order hold, not a sufficient one.
+
+    Parameters
     ----------
     period : float
         ``T_u`` [s]: above it, the lightest body's linearized velocity loop diverges.
@@ -257,6 +322,17 @@ def ppc_unstable_period(scenario) -> UnstablePeriod:
     lightest body, i.e. for ``T > T_u = 2 m_min / k`` (``I_min`` for the torque loop), with
     ``rho_v`` at its floor ``rho_v_inf`` (the largest gain PPC reaches inside the funnel's
     centre). The outer loop and the disturbances do not make it stable again.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its ``gamma``, velocity floors ``rho_v_inf`` [m/s] and ``rho_omega_inf``
+        [rad/s], and its smallest mass [kg] and inertia [kg m^2].
+
+    Returns
+    -------
+    UnstablePeriod
+        ``T_u`` [s], of the force and the torque loop, and PPC's steady-state gain.
     """
     s = scenario
     gamma = np.asarray(s.gamma, dtype=float) * np.ones(s.n_agents)

@@ -98,6 +98,19 @@ def velocity_feasible(scenario, drift, gyro, funnel: float = 0.5):
     smallest radius, ``min(rho_v0_offset, rho_v_inf)``, decides; :data:`FUNNEL_POINTS`
     radii up to four times ``rho_v_inf`` are checked as well.
 
+    Parameters
+    ----------
+    scenario : Scenario
+        Its control period, mass and inertia ranges, gravity, velocity funnel
+        (``l_v``, ``rho_v_inf``, ``rho_omega_inf``, ``rho_v0_offset``) and actuator
+        limits.
+    drift : DriftBounds
+        The drift bounds of the velocity errors (:func:`drift_from_reach`).
+    gyro : float
+        The gyroscopic coupling's bound, added to the angular components [rad/s^2].
+    funnel : float
+        The certified velocity funnel's share of ``rho_v``, in (0, 1].
+
     Returns
     -------
     (bool, float)
@@ -134,6 +147,12 @@ def edge_condition(scenario):
     (orientation: ``attitude_spread`` per edge and component), the ratio
     ``sqrt(cond) |e(0)|_2 / rho_q0`` must be below 1.
 
+    Parameters
+    ----------
+    scenario : Scenario
+        Its graph (the edge Laplacian ``L_e = B B^T``), its initial attitudes (explicit,
+        or the sampler's ``attitude_spread`` [rad]) and its ``rho_q0`` [rad].
+
     Returns
     -------
     dict
@@ -157,7 +176,7 @@ def edge_condition(scenario):
 class SamplingBound:
     """A sufficient control period and what limits it (:func:`sampling_bound`).
 
-    Attributes
+    Parameters
     ----------
     period : float
         T* [s]: every multiple of the physics step up to it keeps every envelope, provably
@@ -193,7 +212,32 @@ class SamplingBound:
 
 
 def velocity_level(scenario, disturbance_scale=1.0, funnel=0.5, pitch_max=1.0):
-    """``(feasible, width, reach)`` of the velocity certificate at ``scenario``'s period."""
+    """``(feasible, width, reach)`` of the velocity certificate at ``scenario``'s period.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its stated bounds, at its own control period.
+    disturbance_scale : float
+        Factor on every disturbance amplitude (:func:`drift_from_reach`).
+    funnel : float
+        The certified velocity funnel's share of ``rho_v``, in (0, 1].
+    pitch_max : float
+        The pitch bound assumed [rad], in (0, pi/2).
+
+    Returns
+    -------
+    (bool, float, ReachBounds)
+        Feasible, the certified interval's smallest width [N or N m] (negative: empty by
+        that much; :func:`velocity_feasible`), and the state bounds
+        (:func:`~ppc_marl.controllers.reach.reach_bounds`).
+
+    Raises
+    ------
+    ValueError
+        If ``funnel`` or ``pitch_max`` is out of range
+        (:func:`~ppc_marl.controllers.reach.reach_bounds`).
+    """
     reach = reach_bounds(scenario, funnel, pitch_max)
     drift, gyro = drift_from_reach(scenario, reach, disturbance_scale)
     ok, width = velocity_feasible(scenario, drift, gyro, funnel)

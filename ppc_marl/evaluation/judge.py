@@ -68,11 +68,47 @@ def guarantee_map(
     *,
     partial: PartialResults | None = None,
 ) -> list[dict]:
-    """Violation rate (fraction of episodes leaving an envelope) over a grid of control
-    periods [s] and disturbance scales, per policy; cells spread over ``workers`` processes
-    (``backend="local"``) or over Ray tasks (``"ray"``, Ray initialized by the caller).
-    With ``partial``, each cell is written there as it finishes, and a matching cell
-    already there is reused (see :mod:`ppc_marl.evaluation.partial`).
+    """Violation rate per policy over a grid of control periods and disturbance scales.
+
+    The violation rate is the fraction of episodes leaving an envelope. The cells spread
+    over ``workers`` processes (``backend="local"``) or over Ray tasks (``"ray"``, Ray
+    initialized by the caller). With ``partial``, each cell is written there as it
+    finishes, and a matching cell already there is reused (see
+    :mod:`ppc_marl.evaluation.partial`).
+
+    Parameters
+    ----------
+    policies : list of str or path
+        The policies, by name or path (worker processes rebuild them; see
+        :func:`~ppc_marl.evaluation.report.evaluate`).
+    scenario : str
+        The shipped scenario's name.
+    periods : iterable of float
+        The control periods [s] (rows of the map).
+    scales : iterable of float
+        The factors on every disturbance magnitude (columns of the map).
+    seeds : iterable of int
+        The episodes' seeds, consecutive; the same in every cell.
+    workers : int
+        Local worker processes (``backend="local"``; 1: in this process).
+    progress : tqdm-like, optional
+        Its ``update(n)`` is called as cells finish (and with the cells reused).
+    backend : {"local", "ray"}
+        Where the cells run.
+    partial : PartialResults, optional
+        Where finished cells are kept and reused from.
+
+    Returns
+    -------
+    list of dict
+        One row per (policy, period, scale), in that order: ``policy`` (the report's
+        name), ``control_period`` [s], ``disturbance_scale`` and ``violation_rate`` (in
+        [0, 1]).
+
+    Raises
+    ------
+    ValueError
+        If ``seeds`` are not consecutive.
     """
     seeds = list(seeds)
     if seeds != list(range(seeds[0], seeds[0] + len(seeds))):
@@ -126,8 +162,11 @@ RAY_TASK_RETRIES = 3
 
 
 def _ray_map(fn, arg_tuples: list, progress=None, on_done=None) -> list:
-    """``[fn(*args) for args in arg_tuples]`` as Ray tasks (one CPU each, retried when
-    their worker dies), in order; ``on_done(i, result)`` as each task finishes."""
+    """``[fn(*args) for args in arg_tuples]`` as Ray tasks, in order.
+
+    One CPU each, retried when their worker dies; ``on_done(i, result)`` as each task
+    finishes.
+    """
     import ray
 
     task = ray.remote(num_cpus=1, max_retries=RAY_TASK_RETRIES)(_in_ray_worker(fn))
@@ -166,9 +205,11 @@ def worker_pool(workers: int):
 
 
 def _one_thread_each() -> None:
-    """A worker process of the judge computes on one thread (numba's and torch's): the
-    workers already take one core each, and a batch of 16 copies or more would
-    otherwise start numba's parallel team of threads in every worker."""
+    """A worker process of the judge computes on one thread (numba's and torch's).
+
+    The workers already take one core each, and a batch of 16 copies or more would
+    otherwise start numba's parallel team of threads in every worker.
+    """
     import numba
 
     numba.set_num_threads(1)
@@ -181,7 +222,19 @@ def _one_thread_each() -> None:
 
 
 def default_models(root: str | Path = "baselines/models") -> list[str]:
-    """Every model folder shipped under ``root`` (sorted)."""
+    """Every model folder shipped under ``root`` (sorted).
+
+    Parameters
+    ----------
+    root : str or path
+        The folder whose subfolders holding a ``model.zip`` or an ``actor.npz`` are
+        model folders.
+
+    Returns
+    -------
+    list of str
+        The model folders' paths, sorted (empty when ``root`` is not a folder).
+    """
     root = Path(root)
     if not root.is_dir():
         return []
@@ -190,9 +243,21 @@ def default_models(root: str | Path = "baselines/models") -> list[str]:
 
 
 def find_models(root: str | Path = "baselines/models") -> tuple[list[str], Path | None]:
-    """The shipped models: under ``root`` as given (relative to the working folder), else
-    under the source tree this package runs from (an editable install or a clone).
-    Returns ``(model folders, where)``; ``where`` is None when none were found."""
+    """The shipped models, under ``root`` or under the source tree this package runs from.
+
+    Under ``root`` as given (relative to the working folder), else under the source tree
+    this package runs from (an editable install or a clone).
+
+    Parameters
+    ----------
+    root : str or path
+        The models' folder (:func:`default_models`).
+
+    Returns
+    -------
+    (list of str, Path or None)
+        ``(model folders, where)``; ``where`` is None when none were found.
+    """
     candidates = [Path(root)]
     if not Path(root).is_absolute():
         candidates.append(Path(__file__).resolve().parents[2] / root)
@@ -265,6 +330,52 @@ def run_evaluation(
     ``out/partial`` (:mod:`ppc_marl.evaluation.partial`); ``resume=True`` reuses those of
     an earlier run (killed, say) whose inputs match and computes the rest, so that the files
     written are those of an uninterrupted run. ``resume=False`` starts over.
+
+    Parameters
+    ----------
+    out : str or path
+        The output folder (created; the files of an earlier run in it are replaced).
+    scenarios : iterable of str
+        The shipped scenarios' names; the guarantee map and the figures are on the first.
+    policies : list, optional
+        Any policies :func:`~ppc_marl.evaluation.report.evaluate` takes (default: the
+        default baselines and the shipped models, see above); a policy that cannot act
+        on a scenario's team is skipped there, with the reason.
+    episodes : int
+        Seeded episodes per (scenario, policy), >= 1.
+    seed : int
+        The first episode's seed.
+    periods : iterable of float
+        The guarantee map's control periods [s].
+    scales : iterable of float
+        The guarantee map's disturbance scales.
+    map_episodes : int
+        Episodes per map cell (seeds from 10000); 0 switches the map off.
+    workers : int
+        Local worker processes for the map cells.
+    plots : bool
+        Draw the figures (and keep the first scenario's traces they draw).
+    on_error : {"raise", "fail"}
+        A policy raising mid-episode: raise, or score the episode as a failure
+        (:func:`~ppc_marl.evaluation.report.evaluate`).
+    backend : str
+        ``"local"``, ``"ray"`` or ``"ray:ADDRESS"`` (see above).
+    resume : bool
+        Reuse the matching finished pieces of an earlier run under ``out/partial``.
+
+    Returns
+    -------
+    dict
+        ``episodes_per_policy``, ``seeds`` (first and last), ``summary`` (``{scenario:
+        {policy: summary}}``), ``worst_seeds`` (``{"scenario/policy": seeds}``),
+        ``skipped``, ``guarantee_map`` (:func:`guarantee_map`'s rows), ``resumed`` (the
+        pieces reused) and ``files`` (the names written under ``out``); all but the last
+        two are also ``summary.json``.
+
+    Raises
+    ------
+    ValueError
+        If ``backend`` is not one of the forms above, or ``episodes < 1``.
     """
     kind, _, address = str(backend).partition(":")
     if kind not in ("local", "ray") or (kind == "local" and address):
@@ -353,7 +464,8 @@ def _resolve_everywhere(policies: list, scenarios: tuple) -> tuple[dict, list]:
 
     Returns ``({scenario: [(spec, JudgedPolicy)]}, skipped)``: a policy that cannot act on
     a scenario's team (its observation or action size) is skipped there, with the reason
-    in ``skipped`` and on stderr."""
+    in ``skipped`` and on stderr.
+    """
     judged, skipped = {}, []
     for scn_name in scenarios:
         probe = FormationBatchEnv(load_scenario(scn_name), n_copies=1, autoreset=False)
@@ -369,11 +481,13 @@ def _resolve_everywhere(policies: list, scenarios: tuple) -> tuple[dict, list]:
 
 
 def _judge_policies(st: _Settings, judged: dict, partial: PartialResults) -> list[EvaluationReport]:
-    """One :class:`EvaluationReport` per (scenario, policy), scenarios in order: here one
-    after another, or as Ray tasks; each kept in ``partial`` as it finishes, and reused
-    from there when it matches. Only the first scenario's reports carry a trace (its first
-    episode, per step), and only when the figures that draw it are made: a large team's
-    trace is large."""
+    """One :class:`EvaluationReport` per (scenario, policy), scenarios in order.
+
+    Here one after another, or as Ray tasks; each kept in ``partial`` as it finishes, and
+    reused from there when it matches. Only the first scenario's reports carry a trace
+    (its first episode, per step), and only when the figures that draw it are made: a
+    large team's trace is large.
+    """
     from tqdm import tqdm
 
     jobs = [(s, spec, pol) for s in st.scenarios for spec, pol in judged[s]]
@@ -425,7 +539,8 @@ def _map_policies(st: _Settings, judged: list, partial: PartialResults) -> list[
     """The guarantee map's rows on the first scenario (none when it is switched off).
 
     Zero force leaves every envelope at once and is not mapped; in-memory policies cannot
-    reach worker processes, so only policies given by name or path are."""
+    reach worker processes, so only policies given by name or path are.
+    """
     from tqdm import tqdm
 
     mapped = [p for p, _ in judged if isinstance(p, (str, os.PathLike)) and p != "zero"]

@@ -1,5 +1,8 @@
-"""The judge's public face: :func:`evaluate` one policy, an :class:`EvaluationReport`,
-:func:`compare` several side by side with PPC as the reference."""
+"""The judge's public face: one policy's :func:`evaluate`, reports and :func:`compare`.
+
+:func:`evaluate` one policy, an :class:`EvaluationReport`, :func:`compare` several side by
+side with PPC as the reference.
+"""
 
 from __future__ import annotations
 
@@ -106,7 +109,21 @@ _AGGREGATE = {
 
 
 def summarize(rows: list[dict]) -> dict:
-    """One policy's summary row from its episode rows (see :data:`COLUMNS`)."""
+    """One policy's summary row from its episode rows (see :data:`COLUMNS`).
+
+    Parameters
+    ----------
+    rows : list of dict
+        One row per episode (:attr:`EvaluationReport.episodes`): every column's key,
+        ``kind`` and ``policy_error``.
+
+    Returns
+    -------
+    dict
+        ``episodes`` (the count), ``kind`` (the first row's; ``""`` without rows), each
+        column of :data:`COLUMNS` aggregated over the episodes as its third entry says
+        (nan without rows), and ``policy_errors`` (the episodes the policy failed in).
+    """
     out = {"episodes": len(rows), "kind": rows[0]["kind"] if rows else ""}
     for key, _, how, _ in COLUMNS:
         vals = np.array([r[key] for r in rows], dtype=float)
@@ -116,7 +133,19 @@ def summarize(rows: list[dict]) -> dict:
 
 
 def markdown_table(summaries: dict) -> str:
-    """``{policy name: summary}`` as one markdown table (one row per policy)."""
+    """``{policy name: summary}`` as one markdown table (one row per policy).
+
+    Parameters
+    ----------
+    summaries : dict
+        ``{policy name: summary row}`` (:func:`summarize`'s), in the table's order.
+
+    Returns
+    -------
+    str
+        The table: a header of :data:`COLUMNS`' headers, then one row per policy (its
+        name, its episodes and every column to 4 significant digits); no final newline.
+    """
     head = "| policy | episodes | " + " | ".join(c[1] for c in COLUMNS) + " |"
     lines = [head, "|" + "---|" * (len(COLUMNS) + 2)]
     for name, s in summaries.items():
@@ -129,9 +158,12 @@ def markdown_table(summaries: dict) -> str:
 class EvaluationReport:
     """What :func:`evaluate` found for one policy on one scenario's seeded episodes.
 
-    Attributes
+    Parameters
     ----------
     policy, kind, scenario : str
+        The policy's name, its kind (:class:`~ppc_marl.evaluation.policy_spec.JudgedPolicy`'s:
+        ``analytic``, ``batched``, ``dict``, ``sb3``, a trained run's ``algo``, or
+        ``shielded <kind>``) and the scenario's name.
     seeds : list of int
         One episode per seed, in this order.
     summary : dict
@@ -179,16 +211,47 @@ class EvaluationReport:
         self.replay = None
 
     def worst(self, k: int = 5) -> list[int]:
-        """Seeds of the ``k`` episodes with the smallest margin (failures first)."""
+        """Seeds of the ``k`` episodes with the smallest margin (failures first).
+
+        Parameters
+        ----------
+        k : int
+            How many seeds.
+
+        Returns
+        -------
+        list of int
+            At most ``k`` seeds: the episodes that did not hold every envelope first,
+            then by ``min_margin``, smallest first.
+        """
         order = sorted(self.episodes, key=lambda r: (r["envelopes_held"], r["min_margin"]))
         return [r["seed"] for r in order[:k]]
 
     def violations_of(self, seed: int) -> list[dict]:
-        """The violations of the episode with ``seed``, in time order."""
+        """The violations of the episode with ``seed``, in time order.
+
+        Parameters
+        ----------
+        seed : int
+            One of :attr:`seeds`.
+
+        Returns
+        -------
+        list of dict
+            Its rows of :attr:`violations` (empty when it had none).
+        """
         return [v for v in self.violations if v["seed"] == seed]
 
     def markdown(self) -> str:
-        """The summary table, the worst seeds and the first violations, as markdown."""
+        """The summary table, the worst seeds and the first violations, as markdown.
+
+        Returns
+        -------
+        str
+            A heading, the summary table (:func:`markdown_table`), the worst seeds
+            (:meth:`worst`) and, when there are any, a table of the first 20 violations
+            (with a count of the rest); it ends in a newline.
+        """
         lines = [
             f"## {self.policy} on {self.scenario}: {len(self.seeds)} episodes "
             f"(seeds {self.seeds[0]}..{self.seeds[-1]})",
@@ -214,9 +277,15 @@ class EvaluationReport:
         return "\n".join(lines) + "\n"
 
     def worst_episode(self) -> EvaluationReport | None:
-        """A report whose trace is the worst episode's (:meth:`worst`): this one when its
-        trace is of that episode, else that episode run again with :attr:`replay`, else
-        (no replay) this one if it has a trace at all (its first episode's), else None."""
+        """A report whose trace is the worst episode's (:meth:`worst`).
+
+        Returns
+        -------
+        EvaluationReport or None
+            This one when its trace is of that episode, else that episode run again with
+            :attr:`replay`, else (no replay) this one if it has a trace at all (its first
+            episode's), else None.
+        """
         seed = self.worst(1)[0]
         if self.trace is not None and seed == self.seeds[0]:
             return self
@@ -225,8 +294,10 @@ class EvaluationReport:
         return self if self.trace is not None else None
 
     def save(self, out, figures: bool = True) -> list[Path]:
-        """Write the report's tables and, with ``figures``, the figures ``ppc-marl
-        evaluate`` draws for one policy, under ``out``; returns the paths written.
+        """Write the report's tables and (``figures``) its figures under ``out``.
+
+        The figures are those ``ppc-marl evaluate`` draws for one policy; returns the
+        paths written.
 
         Parameters
         ----------
@@ -243,6 +314,11 @@ class EvaluationReport:
         list of Path
             ``episodes.csv``, ``violations.csv``, ``report.json``, ``report.md``, then the
             figures.
+
+        Raises
+        ------
+        TypeError
+            If ``figures`` is not a bool.
         """
         if not isinstance(figures, bool):
             raise TypeError(f"figures must be True or False, got {figures!r}")
@@ -274,7 +350,16 @@ class EvaluationReport:
         return made
 
     def to_dict(self) -> dict:
-        """Everything but the trace, JSON-ready."""
+        """Everything but the trace, JSON-ready.
+
+        Returns
+        -------
+        dict
+            ``policy``, ``kind``, ``scenario``, ``seeds``, ``summary``, ``worst_seeds``
+            (:meth:`worst`), ``episodes`` and ``violations`` (numpy scalars and arrays
+            among the values: ``json.dumps`` them with a ``default`` that converts them,
+            as :meth:`save` does).
+        """
         return {
             "policy": self.policy,
             "kind": self.kind,
@@ -287,7 +372,20 @@ class EvaluationReport:
         }
 
     def to_pandas(self) -> dict:
-        """``{"summary", "episodes", "violations"}`` as pandas DataFrames (needs pandas)."""
+        """``{"summary", "episodes", "violations"}`` as pandas DataFrames (needs pandas).
+
+        Returns
+        -------
+        dict of pandas.DataFrame
+            ``summary`` (one row: ``policy`` and the summary), ``episodes`` (one row per
+            episode) and ``violations`` (one row per violation, its columns
+            ``seed, time, kind, level, edge, agents, margin, distance`` even when empty).
+
+        Raises
+        ------
+        ImportError
+            If pandas is not installed.
+        """
         try:
             import pandas as pd
         except ImportError:
@@ -421,6 +519,25 @@ def compare(reports, reference: str = "ppc") -> str:
     When no report is the reference's, it is evaluated on the first report's scenario,
     seeds and env options. Every report must have the same scenario and seeds (else the
     rows would not be comparable: ``ValueError``). Returns a markdown table.
+
+    Parameters
+    ----------
+    reports : iterable of EvaluationReport
+        The reports, of one scenario and the same seeds.
+    reference : str
+        The reference controller's name; the report of the registered controller (kind
+        ``"analytic"``) of that name is the reference row.
+
+    Returns
+    -------
+    str
+        :func:`markdown_table` of the summaries, the reference's row first (labelled
+        ``"<name> (reference)"``), then the others in order.
+
+    Raises
+    ------
+    ValueError
+        If ``reports`` is empty, or two reports differ in scenario or seeds.
     """
     reports = list(reports)
     if not reports:

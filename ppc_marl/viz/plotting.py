@@ -1,13 +1,15 @@
-"""Figures of a rollout: the paper's Figs. 2-6 (errors against their envelopes, distances
-against the collision / connectivity bounds, control inputs), of the judge (errors against
-envelopes, satisfaction, the guarantee map, learning curves) and of the team's drift.
-matplotlib, Agg backend.
+"""Figures of a rollout, of the judge and of the team's drift (matplotlib, Agg backend).
+
+The paper's Figs. 2-6 (errors against their envelopes, distances against the collision /
+connectivity bounds, control inputs), the judge's (errors against envelopes,
+satisfaction, the guarantee map, learning curves) and the team's drift.
 
 Long series are drawn from a min/max envelope copy (:func:`envelope_decimate`): at most
 :data:`DRAWN_BINS` bins per line, each keeping its smallest and largest sample in time
 order, which looks the same as every sample at the figures' resolution (a few hundred
 pixels wide) and draws many times faster. Data files (``trajectory.csv``) keep every
-sample."""
+sample.
+"""
 
 from __future__ import annotations
 
@@ -46,19 +48,28 @@ DRAWN_BINS = 2000
 
 
 def envelope_decimate(t, y, bins: int = DRAWN_BINS):
-    """A copy of the line ``(t, y)`` that looks the same when drawn: in each of ``bins``
-    consecutive runs of samples, the smallest and the largest (in time order), plus the
-    first and last sample. Lines of at most ``2 * bins`` samples come back as they are.
+    """A copy of the line ``(t, y)`` that looks the same when drawn.
+
+    In each of ``bins`` consecutive runs of samples, the smallest and the largest (in time
+    order), plus the first and last sample. Lines of at most ``2 * bins`` samples come back
+    as they are.
 
     Parameters
     ----------
     t, y : array_like, shape (T,)
+        The line's times and values.
     bins : int
         >= 1.
 
     Returns
     -------
     t, y : ndarray, shape (at most 2 * bins + 2,)
+        The samples kept, in time order.
+
+    Raises
+    ------
+    ValueError
+        If ``t`` and ``y`` are not 1-D of one length, or ``bins`` is not an integer >= 1.
     """
     t, y = np.asarray(t), np.asarray(y)
     if t.shape != y.shape or t.ndim != 1:
@@ -81,8 +92,11 @@ def envelope_decimate(t, y, bins: int = DRAWN_BINS):
 
 
 def _fixed_layout(fig, *, left, bottom, top, gap, right=0.2, wgap=0.0) -> None:
-    """Margins and gaps in inches, set directly: ``tight_layout`` measures every tick
-    label first and took most of the paper figures' time."""
+    """Margins and gaps in inches, set directly.
+
+    ``tight_layout`` measures every tick label first and took most of the paper figures'
+    time.
+    """
     w, h = fig.get_size_inches()
     rows, cols = fig.axes[0].get_subplotspec().get_gridspec().get_geometry()
     cell_h = (h - top - bottom - gap * (rows - 1)) / rows
@@ -128,7 +142,18 @@ def _per_edge_figure(roll, draw, ylabel: str, title: str, ncol: int):
 
 
 def plot_distance_errors(roll):
-    """Fig. 2: ``e_p,k(t)`` between ``-C_col rho_p`` and ``C_con rho_p`` [m^2]."""
+    """Fig. 2: ``e_p,k(t)`` between ``-C_col rho_p`` and ``C_con rho_p`` [m^2].
+
+    Parameters
+    ----------
+    roll : Rollout
+        The recorded rollout (:class:`~ppc_marl.rollout.simulate.Rollout`).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One row per edge.
+    """
 
     def draw(a, k):
         _line(a, roll.t, roll.e_p[:, k], color="C0", lw=1.4, label=r"$e^p_k$")
@@ -139,7 +164,18 @@ def plot_distance_errors(roll):
 
 
 def plot_orientation_errors(roll):
-    """Fig. 3: ``e^q_k,n(t)`` within ``+-rho_q,k`` [rad]."""
+    """Fig. 3: ``e^q_k,n(t)`` within ``+-rho_q,k`` [rad].
+
+    Parameters
+    ----------
+    roll : Rollout
+        The recorded rollout (:class:`~ppc_marl.rollout.simulate.Rollout`).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One row per edge, the three components in each.
+    """
 
     def draw(a, k):
         for n in range(3):
@@ -151,7 +187,20 @@ def plot_orientation_errors(roll):
 
 
 def plot_distances(roll):
-    """Fig. 4: neighbour distances with ``d_col``, ``d_des`` and ``d_con`` [m]."""
+    """Fig. 4: neighbour distances with ``d_col``, ``d_des`` and ``d_con`` [m].
+
+    The bounds are drawn when every edge has the same one.
+
+    Parameters
+    ----------
+    roll : Rollout
+        The recorded rollout (:class:`~ppc_marl.rollout.simulate.Rollout`).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One panel, a line per edge.
+    """
     scn = roll.scenario
     fig, ax = plt.subplots(figsize=(7, 3.6))
     for k in range(scn.n_edges):
@@ -191,7 +240,18 @@ def _finish_agent_rows(fig, axes, title: str):
 
 
 def plot_velocity_errors(roll):
-    """Fig. 5: ``e^v_i,m(t)`` within ``+-rho^v_i,m`` (linear [m/s] left, angular [rad/s] right)."""
+    """Fig. 5: ``e^v_i,m(t)`` within ``+-rho^v_i,m`` (linear [m/s] left, angular [rad/s] right).
+
+    Parameters
+    ----------
+    roll : Rollout
+        The recorded rollout (:class:`~ppc_marl.rollout.simulate.Rollout`).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One row per agent, linear components left and angular right.
+    """
     fig, axes = _agent_rows(roll.scenario.n_agents)
     for i, row in enumerate(axes):
         for side, a in enumerate(row):
@@ -203,7 +263,18 @@ def plot_velocity_errors(roll):
 
 
 def plot_inputs(roll):
-    """Fig. 6: control inputs ``u_i(t)``: forces [N] left, torques [N m] right."""
+    """Fig. 6: control inputs ``u_i(t)``: forces [N] left, torques [N m] right.
+
+    Parameters
+    ----------
+    roll : Rollout
+        The recorded rollout (:class:`~ppc_marl.rollout.simulate.Rollout`).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One row per agent, forces left and torques right.
+    """
     fig, axes = _agent_rows(roll.scenario.n_agents)
     names = ("$f_x$", "$f_y$", "$f_z$", r"$\tau_x$", r"$\tau_y$", r"$\tau_z$")
     for i, row in enumerate(axes):
@@ -225,9 +296,24 @@ PAPER_FIGURES = dict(
 
 
 def save_paper_figure(roll, name: str, out_dir) -> Path:
-    """Draw the paper figure ``name`` (a key of :data:`PAPER_FIGURES`) of ``roll`` into
-    ``out_dir``. PNG at zlib level 3 (the same pixels as the default 6, in half the
-    encoding time)."""
+    """Draw the paper figure ``name`` (a key of :data:`PAPER_FIGURES`) of ``roll`` into ``out_dir``.
+
+    PNG at zlib level 3 (the same pixels as the default 6, in half the encoding time).
+
+    Parameters
+    ----------
+    roll : Rollout
+        The recorded rollout (:class:`~ppc_marl.rollout.simulate.Rollout`).
+    name : str
+        The figure's file name, a key of :data:`PAPER_FIGURES`.
+    out_dir : str or Path
+        An existing folder.
+
+    Returns
+    -------
+    Path
+        ``out_dir / name``.
+    """
     fig = PAPER_FIGURES[name](roll)
     path = Path(out_dir) / name
     fig.savefig(path, dpi=110, pil_kwargs={"compress_level": 3})
@@ -236,17 +322,33 @@ def save_paper_figure(roll, name: str, out_dir) -> Path:
 
 
 def paper_figures(roll, out_dir) -> list[Path]:
-    """Write Figs. 2-6 of the paper for ``roll`` as PNG files into ``out_dir`` (in this
-    process; ``ppc-marl paper`` draws them in worker processes,
-    :class:`ppc_marl.viz.paper.PaperFigureWorkers`)."""
+    """Write Figs. 2-6 of the paper for ``roll`` as PNG files into ``out_dir``.
+
+    In this process; ``ppc-marl paper`` draws them in worker processes,
+    :class:`ppc_marl.viz.paper.PaperFigureWorkers`.
+
+    Parameters
+    ----------
+    roll : Rollout
+        The recorded rollout (:class:`~ppc_marl.rollout.simulate.Rollout`).
+    out_dir : str or Path
+        The folder (created if missing).
+
+    Returns
+    -------
+    list of Path
+        The files written, in the order of :data:`PAPER_FIGURES`.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     return [save_paper_figure(roll, name, out) for name in PAPER_FIGURES]
 
 
 def _warm_text(plt) -> None:
-    """Draw a small figure with the paper figures' fonts and mathtext (loads the font
-    files and builds the mathtext parser, both cached for the process)."""
+    """Draw a small figure with the paper figures' fonts and mathtext.
+
+    It loads the font files and builds the mathtext parser, both cached for the process.
+    """
     fig, ax = plt.subplots(figsize=(2, 1))
     ax.plot([0, 1], [0, 1], label=r"$e^p_k$ $-C_{col}\rho^p_k$ $\phi$ $\omega_x$")
     ax.set_title("x", fontsize=9, loc="left", y=1.0)
@@ -258,9 +360,33 @@ def _warm_text(plt) -> None:
 
 
 def evaluation_figures(summary: dict, records: dict, map_rows: list, scenario, out_dir) -> list:
-    """Figures of ``ppc-marl evaluate``: each policy's normalized errors against their
-    envelopes (first seed, ``errors_vs_envelopes.png``), satisfaction bars per scenario
-    (``satisfaction_SCENARIO.png``) and the guarantee map (``guarantee_map.png``)."""
+    """Figures of ``ppc-marl evaluate``.
+
+    Each policy's normalized errors against their envelopes (first seed,
+    ``errors_vs_envelopes.png``), satisfaction bars per scenario
+    (``satisfaction_SCENARIO.png``) and the guarantee map (``guarantee_map.png``).
+
+    Parameters
+    ----------
+    summary : dict
+        ``{scenario name: {policy: summary row}}`` (one satisfaction figure per scenario).
+    records : dict
+        ``{(scenario name, policy): trace}`` (:func:`errors_vs_envelopes_figure`; none
+        drawn when empty).
+    map_rows : list of dict
+        The guarantee map's rows (:func:`~ppc_marl.evaluation.judge.guarantee_map`'s;
+        none drawn when empty).
+    scenario : Scenario
+        The scenario of the traces and the map (its envelopes' ``C_col``, ``C_con``; what
+        is proven on it).
+    out_dir : str or Path
+        An existing folder.
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
     out = Path(out_dir)
     made = []
     if records:
@@ -273,10 +399,32 @@ def evaluation_figures(summary: dict, records: dict, map_rows: list, scenario, o
 
 
 def errors_vs_envelopes_figure(records: dict, scenario, path) -> Path:
-    """``{(scenario name, policy): trace}`` (traces of
-    :func:`~ppc_marl.evaluation.report.evaluate` with ``trace=True``): one row per policy,
-    its normalized distance errors ``xi_p`` against ``-C_col`` and ``C_con`` and its
-    orientation errors ``max_n |xi_q|`` against 1. Returns ``path``."""
+    """Each policy's normalized errors against their envelopes, one row per policy.
+
+    Its normalized distance errors ``xi_p`` against ``-C_col`` and ``C_con`` and its
+    orientation errors ``max_n |xi_q|`` against 1. Returns ``path``.
+
+    Parameters
+    ----------
+    records : dict
+        ``{(scenario name, policy): trace}`` (traces of
+        :func:`~ppc_marl.evaluation.report.evaluate` with ``trace=True``; a None or empty
+        trace leaves its row blank).
+    scenario : Scenario
+        Its first edge's ``C_col`` and ``C_con`` are the distance panels' bounds.
+    path : str or Path
+        The PNG file to write.
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Raises
+    ------
+    ValueError
+        If ``records`` is empty.
+    """
     keys = list(records)
     if not keys:
         raise ValueError("errors_vs_envelopes_figure needs at least one trace")
@@ -312,9 +460,31 @@ def errors_vs_envelopes_figure(records: dict, scenario, path) -> Path:
 
 
 def satisfaction_figure(summaries: dict, scenario_name: str, path) -> Path:
-    """``{policy: summary row}`` of one scenario as bars: the fraction of episodes in
-    which every envelope held and the fraction ending in the steady-state band. Returns
-    ``path``."""
+    """``{policy: summary row}`` of one scenario as bars.
+
+    The fraction of episodes in which every envelope held and the fraction ending in the
+    steady-state band. Returns ``path``.
+
+    Parameters
+    ----------
+    summaries : dict
+        ``{policy: summary row}`` (:func:`~ppc_marl.evaluation.report.summarize`'s: its
+        ``envelopes_held`` and ``final_in_band``).
+    scenario_name : str
+        The title's scenario.
+    path : str or Path
+        The PNG file to write.
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Raises
+    ------
+    ValueError
+        If ``summaries`` is empty.
+    """
     names = list(summaries)
     if not names:
         raise ValueError("satisfaction_figure needs at least one policy's summary")
@@ -336,8 +506,11 @@ def satisfaction_figure(summaries: dict, scenario_name: str, path) -> Path:
 
 
 def _proven_periods(scenario, scales) -> dict:
-    """What is proven on ``scenario`` per disturbance scale: PPC's T_u (above it PPC's
-    sampled velocity loop diverges) and ``ppc_sd``'s sufficient T* (0: none proven)."""
+    """What is proven on ``scenario`` per disturbance scale.
+
+    PPC's T_u (above it PPC's sampled velocity loop diverges) and ``ppc_sd``'s sufficient
+    T* (0: none proven).
+    """
     from ..controllers.sampled_bound import ppc_unstable_period
     from ..controllers.sampling_period import sampling_bound
 
@@ -346,8 +519,10 @@ def _proven_periods(scenario, scales) -> dict:
 
 
 def _draw_proven(ax, pol: str, periods, scales, proven) -> None:
-    """PPC's T_u as a dashed line, ``ppc_sd``'s T* per scale (or the note that none is
-    proven) on a guarantee-map panel whose rows are ``periods``."""
+    """PPC's T_u and ``ppc_sd``'s T* on a guarantee-map panel whose rows are ``periods``.
+
+    T_u as a dashed line, T* per scale as steps (or the note that none is proven).
+    """
     rows = np.log(periods)
 
     def row_of(t):
@@ -371,11 +546,28 @@ def _draw_proven(ax, pol: str, periods, scales, proven) -> None:
 
 
 def guarantee_map_figure(map_rows: list, path, scenario=None) -> Path:
-    """One heat map per policy (control period x disturbance scale, the violation rate
-    written in each cell), three to five to a row, labels inside the picture. With the
-    map's ``scenario``, what is proven is drawn on it: PPC's T_u and ``ppc_sd``'s (and the
-    shielded policies') sufficient period T* per scale (:func:`ppc_marl.sampling_bound`).
-    Returns ``path``."""
+    """One heat map per policy: control period x disturbance scale.
+
+    The violation rate is written in each cell; three to five maps to a row, labels inside
+    the picture. With the map's ``scenario``, what is proven is drawn on it: PPC's T_u and
+    ``ppc_sd``'s (and the shielded policies') sufficient period T* per scale
+    (:func:`ppc_marl.sampling_bound`). Returns ``path``.
+
+    Parameters
+    ----------
+    map_rows : list of dict
+        The guarantee map's rows (:func:`~ppc_marl.evaluation.judge.guarantee_map`'s):
+        ``policy``, ``control_period`` [s], ``disturbance_scale``, ``violation_rate``.
+    path : str or Path
+        The PNG file to write.
+    scenario : Scenario, optional
+        The map's scenario, to draw what is proven on it (default: nothing drawn).
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     pols = list(dict.fromkeys(r["policy"] for r in map_rows))
     # 3 to 5 panels to a row, the fewest empty places (then the most columns)
     ncols = min(len(pols), min(range(5, 2, -1), key=lambda c: -len(pols) % c))
@@ -416,8 +608,24 @@ def guarantee_map_figure(map_rows: list, path, scenario=None) -> Path:
 
 
 def learning_curves_figure(curves: dict, path) -> Path:
-    """Learning curves (``{name: rows of learning_curve.csv}``): held fraction, mean cost
-    and return, against agent-steps (top row) and wall time (bottom row)."""
+    """Learning curves: held fraction, mean cost and return.
+
+    Against agent-steps (top row) and wall time (bottom row).
+
+    Parameters
+    ----------
+    curves : dict
+        ``{name: rows of learning_curve.csv}`` (:func:`ppc_marl.evaluation.curves.read_curve`'s
+        rows: ``agent_steps``, ``wall_s`` [s], ``held``, ``cost``, ``return``); a name
+        without rows is left out.
+    path : str or Path
+        The PNG file to write.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     panels = (("held", "held fraction"), ("cost", "mean cost per episode"), ("return", "return"))
     fig, axes = plt.subplots(2, 3, figsize=(13, 6.4), layout="constrained")
     for name, rows in curves.items():
@@ -450,12 +658,34 @@ def learning_curves_figure(curves: dict, path) -> Path:
 
 
 def episode_errors_figure(report, path, edges=None):
-    """The traced episode of an :class:`~ppc_marl.evaluation.report.EvaluationReport`:
-    each chosen edge's distance and orientation errors against their envelopes, its first
+    """The traced episode of an :class:`~ppc_marl.evaluation.report.EvaluationReport`.
+
+    Each chosen edge's distance and orientation errors against their envelopes, its first
     exits and collisions marked (vertical lines).
 
     ``edges`` default: the edges with a violation, else every edge (at most six, the
     smallest margins first). Returns ``path``.
+
+    Parameters
+    ----------
+    report : EvaluationReport
+        A report with a trace (``evaluate(..., trace=True)``, or
+        :meth:`~ppc_marl.evaluation.report.EvaluationReport.worst_episode`); its first
+        seed's episode is drawn.
+    path : str or Path
+        The PNG file to write.
+    edges : list of int, optional
+        The edges to draw (the first six of them).
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Raises
+    ------
+    ValueError
+        If the report has no trace (or an empty one).
     """
     tr = report.trace
     if tr is None or len(tr["t"]) == 0:
@@ -511,13 +741,30 @@ def episode_errors_figure(report, path, edges=None):
 
 
 def plot_team_drift(rolls: dict):
-    """The team's vertical drift: for each ``{label: Rollout}``, the centroid's height
-    ``mean_i p_i,z`` [m] (left) and vertical velocity ``mean_i v_i,z`` [m/s] (right)
-    against time, with the steady velocity over the second half written in the legend.
+    """The team's vertical drift: the centroid's height and vertical velocity against time.
+
+    For each ``{label: Rollout}``, the centroid's height ``mean_i p_i,z`` [m] (left) and
+    vertical velocity ``mean_i v_i,z`` [m/s] (right) against time, with the steady velocity
+    over the second half written in the legend.
 
     Under PPC the team holds gravity with a steady velocity error inside ``rho_v`` (the
     model-free velocity law has no integral action, and absolute position is not part of
     the task), so it sinks at a steady rate instead of hovering. Returns the figure.
+
+    Parameters
+    ----------
+    rolls : dict
+        ``{label: Rollout}`` (:class:`~ppc_marl.rollout.simulate.Rollout`), one line each.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Two panels: height left, vertical velocity right.
+
+    Raises
+    ------
+    ValueError
+        If ``rolls`` is empty.
     """
     if not rolls:
         raise ValueError("plot_team_drift needs at least one rollout")
