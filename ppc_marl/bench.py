@@ -310,6 +310,40 @@ def tree_per_agent_step(n_agents: int, periods: int) -> float:
     return best / (periods * n_agents)
 
 
+def judge_per_agent_step(n_agents: int, episodes: int, duration: float = 2.0) -> float:
+    """The judge on a random tree (max degree 4), PPC: wall seconds per agent-step.
+
+    ``ppc_marl.evaluate("ppc", tree, episodes)`` with the episodes shortened to
+    ``duration`` [s]; the best of three timed runs after a warm-up (kernels compiled or
+    loaded), divided by ``episodes * steps * n_agents``.
+
+    Parameters
+    ----------
+    n_agents : int
+        Team size of the random tree.
+    episodes : int
+        Episodes per timed run (batched copies).
+    duration : float
+        Simulated seconds per episode.
+
+    Returns
+    -------
+    float
+        Wall seconds per agent-step.
+    """
+    import ppc_marl
+
+    tree = ppc_marl.random_tree_scenario(n_agents, seed=1, max_degree=4).replace(duration=duration)
+    ppc_marl.evaluate("ppc", tree, 1, 0)
+    best = np.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        rep = ppc_marl.evaluate("ppc", tree, episodes, 0)
+        best = min(best, time.perf_counter() - t0)
+        assert rep.summary["episodes"] == episodes
+    return best / (episodes * tree.n_steps * n_agents)
+
+
 def paper_run(method: str, rtol: float | None = None, atol: float | None = None) -> dict:
     """10 s of ``paper_n4`` (the ``ppc-marl paper`` run): wall seconds, rhs evaluations."""
     import ppc_marl
@@ -634,6 +668,11 @@ def _scaling_and_memory_rows(res: dict, rows: list) -> None:
     rows.append(("random tree N=10: time per agent-step (PPC zoh)", per[10] * 1e6, "us"))
     rows.append(("random tree N=1000: time per agent-step (PPC zoh)", per[1000] * 1e6, "us"))
     rows.append(("ratio N=1000 / N=10 (target <= 1.5)", per[1000] / per[10], "x"))
+    judged = {n: _child("judge_per_agent_step", n, 128 if n < 100 else 2) for n in (10, 1024)}
+    res["judge_per_agent_step_s"] = {str(k): v for k, v in judged.items()}
+    rows.append(("judge, random tree N=10 (degree <= 4): per agent-step", judged[10] * 1e6, "us"))
+    rows.append(("judge, random tree N=1024: per agent-step", judged[1024] * 1e6, "us"))
+    rows.append(("ratio N=1024 / N=10 (target <= 1.5)", judged[1024] / judged[10], "x"))
 
     steps20 = "o = v.reset()\nfor _ in range(20): v.step(np.zeros((v.num_envs, 6), np.float32))"
     mem = {

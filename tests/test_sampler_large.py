@@ -134,3 +134,11 @@ def test_the_failure_message_names_the_copy_and_the_advice():
     assert "agent_0 has 4 neighbours" in formation_infeasibility(crowded)
     crowded.radius = np.array([0.05, 1.8, 1.8, 1.8, 1.8])  # 3.8 m < 3.92 m: possible
     assert formation_infeasibility(crowded) is None
+
+
+def test_bench_judges_a_large_tree_per_agent_step():
+    # the bench's figure (N = 1024 against N = 10, in ppc-marl bench), here only that it
+    # runs and counts agent-steps: a positive per-agent-step time
+    from ppc_marl.bench import judge_per_agent_step
+
+    assert 0.0 < judge_per_agent_step(12, 2, duration=0.1) < 1.0
