@@ -98,11 +98,13 @@ class DriftBounds:
 ASSUMED = {"position": 10.0, "speed": 3.0, "body_rate": 3.0, "ref_acc": 2.0, "ref_ang_acc": 2.0}
 
 
-def drift_bounds(scenario, disturbance_scale: float = 1.0) -> DriftBounds:
-    """Drift bounds of ``scenario``: its disturbance amplitudes over :data:`ASSUMED`'s ranges.
+def drift_bounds(scenario, disturbance_scale: float = 1.0, state=None) -> DriftBounds:
+    """Drift bounds of ``scenario``: its disturbance amplitudes over a state's ranges.
 
     The disturbance amplitudes (times ``disturbance_scale``) over the state ranges and
-    reference rates of :data:`ASSUMED`.
+    reference rates of ``state`` (:data:`ASSUMED` by default, the shield's operating
+    bounds; :func:`ppc_marl.controllers.sampling_period.drift_from_reach` passes the
+    derived ones).
 
     The disturbance per component is ``A sin(w t) (a1 x - a2 x_dot) + gust + bias``
     (:mod:`ppc_marl.core.dynamics`), so ``|w_f| <= A (a1 |p| + a2 |v|) + gust_clip + bias``
@@ -116,12 +118,16 @@ def drift_bounds(scenario, disturbance_scale: float = 1.0) -> DriftBounds:
         ``sinusoid_a2``, ``gust_clip``, ``bias``) and its smallest mass and inertia.
     disturbance_scale : float
         Factor on the disturbance amplitudes (``A``, ``gust_clip`` and ``bias``).
+    state : mapping, optional
+        ``position`` [m], ``speed`` [m/s], ``body_rate`` [rad/s] per component and the
+        reference rates ``ref_acc`` [m/s^2], ``ref_ang_acc`` [rad/s^2], keyed as in
+        :data:`ASSUMED` (the default).
 
     Returns
     -------
     DriftBounds
         The force [N] and torque [N m] bounds per component, the reference rates of
-        :data:`ASSUMED`, and the smallest mass [kg] and inertia [kg m^2].
+        ``state``, and the smallest mass [kg] and inertia [kg m^2].
     """
     s = scenario
     amp = disturbance_scale * float(np.max(s.sinusoid_amplitude))
@@ -129,7 +135,7 @@ def drift_bounds(scenario, disturbance_scale: float = 1.0) -> DriftBounds:
     a2 = float(np.max(s.sinusoid_a2))
     gust = disturbance_scale * float(s.gust_clip)
     bias = disturbance_scale * float(np.max(s.bias))
-    a = ASSUMED
+    a = ASSUMED if state is None else state
     force = amp * (a1 * a["position"] + a2 * a["speed"]) + gust + bias
     torque = amp * (a1 * math.pi + a2 * a["body_rate"]) + gust + bias
     return DriftBounds(

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .reach import ReachBounds, reach_bounds
-from .sampled_bound import DriftBounds, certified_interval, funnel_floor
+from .sampled_bound import certified_interval, drift_bounds, funnel_floor
 
 __all__ = [
     "FUNNEL_POINTS",
@@ -50,7 +50,8 @@ FUNNEL_POINTS = 64
 def drift_from_reach(scenario, reach: ReachBounds, disturbance_scale: float = 1.0):
     """The drift bounds of the velocity errors on the reach set.
 
-    Per component, ``|w_f| <= s (A (a1 |p| + a2 |v|) + gust_clip + bias)`` and
+    :func:`~ppc_marl.controllers.sampled_bound.drift_bounds` over the reach set: per
+    component, ``|w_f| <= s (A (a1 |p| + a2 |v|) + gust_clip + bias)`` and
     ``|w_tau| <= s (A (a1 pi + a2 |omega|) + gust_clip + bias)``
     (:mod:`ppc_marl.core.dynamics`; ``s = disturbance_scale``), the references' rates of
     ``reach``, and the gyroscopic coupling ``(I_hi - I_lo) |omega|^2 / I_lo``.
@@ -67,25 +68,16 @@ def drift_from_reach(scenario, reach: ReachBounds, disturbance_scale: float = 1.
     (DriftBounds, float)
         The drift record and the gyroscopic term [rad/s^2].
     """
-    s = scenario
-    amp = disturbance_scale * float(np.max(s.sinusoid_amplitude))
-    a1 = float(np.max(s.sinusoid_a1))
-    a2 = float(np.max(s.sinusoid_a2))
-    gust = disturbance_scale * float(s.gust_clip)
-    bias = disturbance_scale * float(np.max(s.bias))
-    force = amp * (a1 * reach.position + a2 * reach.speed) + gust + bias
-    torque = amp * (a1 * math.pi + a2 * reach.body_rate) + gust + bias
-    i_lo, i_hi = (float(x) for x in s.inertia)
+    state = {
+        "position": reach.position,
+        "speed": reach.speed,
+        "body_rate": reach.body_rate,
+        "ref_acc": reach.v_des_rate,
+        "ref_ang_acc": reach.omega_des_rate,
+    }
+    i_lo, i_hi = (float(x) for x in scenario.inertia)
     gyro = (i_hi - i_lo) * reach.body_rate**2 / i_lo
-    d = DriftBounds(
-        force,
-        torque,
-        reach.v_des_rate,
-        reach.omega_des_rate,
-        float(s.mass[0]),
-        i_lo,
-    )
-    return d, gyro
+    return drift_bounds(scenario, disturbance_scale, state), gyro
 
 
 def velocity_feasible(scenario, drift, gyro, funnel: float = 0.5):
